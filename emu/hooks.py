@@ -1,0 +1,62 @@
+"""The observer interface: what the kernel tells recorders and detectors, and when.
+
+A monitor subclasses :class:`Monitor` and overrides what it needs; ``Kernel(monitors=[m])`` or
+``k.attach(m)`` attaches it. With no monitor attached the kernel skips every call, so
+observation is free when off. ``actor`` is the running :class:`~emu.kernel.Task`, a core's ISR
+pseudo-task (``actor.is_isr``), or ``None`` for kernel context (tick, timeouts).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class Monitor:
+    """Base class with a no-op for every kernel event."""
+
+    def on_start(self, kernel: Any) -> None:
+        """The run begins (also called again after an ``esp_restart`` with ``kernel.boot_count``)."""
+
+    def on_end(self, kernel: Any) -> None:
+        """The run ended (until reached, no task left, or a failure)."""
+
+    def task_create(self, t_ns: int, task: Any, parent: Any) -> None:
+        """``parent`` created ``task`` (a happens-before edge parent -> task)."""
+
+    def task_delete(self, t_ns: int, task: Any) -> None:
+        """``task`` was deleted or returned."""
+
+    def switch(self, t_ns: int, core: int, prev: Any, nxt: Any) -> None:
+        """The task running on ``core`` changed from ``prev`` to ``nxt`` (either may be idle)."""
+
+    def task_state(self, t_ns: int, task: Any, state: str, reason: str | None, obj: Any) -> None:
+        """``task`` became "ready", "blocked" (with reason and object), "suspended" or "deleted"."""
+
+    def api(self, t_ns: int, actor: Any, op: str, obj: Any, ok: bool, value: Any) -> None:
+        """An RTOS API event: op in take/give/timeout/send/receive/peek/overwrite/notify/
+        notify_take/notify_wait/evt_set/evt_clear/evt_wait/timer_fire/...; ``value`` is a depth,
+        count or bit mask where one applies."""
+
+    def wake(self, t_ns: int, waker: Any, obj: Any, task: Any) -> None:
+        """An operation of ``waker`` on ``obj`` unblocked ``task`` (a give -> take flow)."""
+
+    def sync(self, t_ns: int, actor: Any, obj: Any, release: bool) -> None:
+        """A happens-before edge end: ``release`` (give, send, notify, set, mux exit) or acquire."""
+
+    def crit(self, t_ns: int, core: int, mux: Any, enter: bool, spin_ns: int) -> None:
+        """A critical section on ``core`` entered (after ``spin_ns`` spinning) or exited."""
+
+    def isr(self, t_ns: int, core: int, name: str, enter: bool) -> None:
+        """An interrupt handler entered or left on ``core``."""
+
+    def access(self, t_ns: int, actor: Any, cell: Any, write: bool, site: str) -> None:
+        """An instrumented shared-state load or store (emu.shared)."""
+
+    def sched_point(self, t_ns: int, actor: Any, index: int) -> None:
+        """A scheduling point (each API call, each shared access) with its running index."""
+
+    def event(self, t_ns: int, actor: Any, kind: str, fields: dict[str, Any]) -> None:
+        """A device, bus or user event (``kind`` "i2c", "marker", "range", "counter", ...)."""
+
+    def finding(self, finding: Any) -> None:
+        """A finding was reported."""

@@ -1,0 +1,1235 @@
+"""The virtual machine: integer-nanosecond time, an event queue, two cores, tasks as greenlets.
+
+Scheduling follows ESP-IDF's SMP FreeRTOS: each core runs the highest-priority ready task its
+affinity allows; a task made ready preempts at once (the waking core first, then the other);
+equal priorities round-robin at each tick; a 1 kHz tick, core 0 owning the tick count; delays
+wake on tick boundaries. Python code runs in zero virtual time; time passes only in events,
+cost segments (``cpu_ns``), busy-waits, and I/O waits (``block_ns``). Every nondeterministic
+decision is a choice point answered by the strategy (see :mod:`emu.choice`).
+"""
+
+from __future__ import annotations
+
+import heapq
+import random
+import sys
+import traceback
+import zlib
+from collections import deque
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from greenlet import greenlet
+
+from emu.choice import Strategy
+from emu.errors import Finding, FreeRTOSError, StopRun, TaskKilled
+
+NS_PER_TICK = 1_000_000
+configTICK_RATE_HZ = 1000
+configMAX_PRIORITIES = 25
+portMAX_DELAY = 0xFFFFFFFF
+NUM_CORES = 2
+tskNO_AFFINITY = 0x7FFFFFFF
+
+READY, RUNNING, BLOCKED, SUSPENDED, DELETED = "ready", "running", "blocked", "suspended", "deleted"
+
+_current: Kernel | None = None
+
+
+def current_kernel() -> Kernel:
+    """The kernel of the running task (or the one whose run is in progress)."""
+    if _current is None:
+        raise RuntimeError("no emulated kernel is running (call this from a task inside Kernel.run)")
+    return _current
+
+
+def caller_site(depth: int = 2) -> str:
+    """``file:line`` of the frame ``depth`` levels above the caller (for reports and lockdep)."""
+    f = sys._getframe(depth)
+    return f"{_short(f.f_code.co_filename)}:{f.f_lineno}"
+
+
+def _short(path: str) -> str:
+    for marker in ("/services/", "/devices/", "/world/", "/emu/", "/tests/", "/bench/"):
+        i = path.rfind(marker)
+        if i >= 0:
+            return path[i + 1:]
+    return path.rsplit("/", 1)[-1]
+
+
+class Task:
+    """A FreeRTOS task: its TCB fields as the kernel needs them, and its greenlet."""
+
+    __slots__ = (
+        "id", "name", "base_prio", "prio", "affinity", "state", "core", "last_core", "fn",
+        "arg", "stack_bytes", "glet", "is_idle", "is_isr", "wait_obj", "wait_reason",
+        "wake_result", "wake_gen", "forever", "cost_left", "cost_end", "cost_gen",
+        "cost_deadline", "held", "notify_value", "notify_state", "site", "caps", "extra",
+        "__weakref__",
+    )
+
+    def __init__(self, tid: int, name: str, fn: Callable | None, arg: Any, stack: int,
+                 prio: int, affinity: int | None, site: str) -> None:
+        self.id = tid
+        self.name = name
+        self.base_prio = prio
+        self.prio = prio
+        self.affinity = affinity
+        self.state = READY
+        self.core: int | None = None
+        self.last_core = affinity if affinity is not None else 0
+        self.fn = fn
+        self.arg = arg
+        self.stack_bytes = stack
+        self.glet: greenlet | None = None
+        self.is_idle = False
+        self.is_isr = False
+        self.wait_obj: Any = None
+        self.wait_reason: str | None = None
+        self.wake_result: Any = None
+        self.wake_gen = 0
+        self.forever = False
+        self.cost_left = 0
+        self.cost_end = 0
+        self.cost_gen = 0
+        self.cost_deadline = False
+        self.held: list[Any] = []
+        self.notify_value = 0
+        self.notify_state = 0
+        self.site = site
+        self.caps = "internal"
+        self.extra: dict[str, Any] = {}
+
+    def __repr__(self) -> str:
+        return f"<Task {self.name!r} prio={self.prio} {self.state}>"
+
+
+class Core:
+    """One CPU core: what it runs, its interrupt/critical/scheduler-suspend state."""
+
+    __slots__ = ("id", "current", "idle", "runnable", "crit", "crit_muxes", "crit_since",
+                 "sched_suspended", "yield_pending", "spin_mux", "spin_since", "tick_ev",
+                 "pended_wakes", "pended_isrs", "in_isr", "isr_actor", "spin_total_ns",
+                 "idle_since")
+
+    def __init__(self, cid: int) -> None:
+        self.id = cid
+        self.current: Task = None  # type: ignore[assignment]
+        self.idle: Task = None  # type: ignore[assignment]
+        self.runnable = False
+        self.crit = 0
+        self.crit_muxes: list[Any] = []
+        self.crit_since = 0
+        self.sched_suspended = 0
+        self.yield_pending = False
+        self.spin_mux: Any = None
+        self.spin_since = 0
+        self.tick_ev: list | None = None
+        self.pended_wakes: list[Task] = []
+        self.pended_isrs: list[tuple] = []
+        self.in_isr = False
+        self.isr_actor: Task = None  # type: ignore[assignment]
+        self.spin_total_ns = 0
+        self.idle_since = 0
+
+
+class Handle:
+    """A scheduled kernel-context callback; ``cancel()`` stops it from running."""
+
+    __slots__ = ("ev", "kernel", "waker")
+
+    def __init__(self, ev: list, kernel: Kernel, waker: bool) -> None:
+        self.ev = ev
+        self.kernel = kernel
+        self.waker = waker
+
+    def cancel(self) -> None:
+        if self.ev[2] is not None:
+            self.ev[2] = None
+            if self.waker:
+                self.kernel._n_wakers -= 1
+
+    @property
+    def pending(self) -> bool:
+        return self.ev[2] is not None
+
+
+class _Restart(BaseException):
+    """Unwinds the task that called esp_restart."""
+
+
+class Kernel:
+    """A deterministic dual-core ESP-IDF FreeRTOS machine in virtual time.
+
+    ``Kernel(seed=0, strategy=None)``; ``k.run(app_main, until_ms=None)`` starts ``app_main`` as
+    the first task (ESP-IDF's main task: core 0, priority 1) and returns when virtual time reaches
+    ``until_ms``, when no task is left, or at a failure. ``stop_on``: "failure" (crash, misuse,
+    deadlock; the default), "finding" (any finding), or "never".
+    """
+
+    def __init__(self, seed: int = 0, strategy: Strategy | None = None, *,
+                 monitors: Iterable[Any] = (), stop_on: str = "failure",
+                 task_return: str = "abort", livelock_limit: int = 200_000,
+                 boot_time_ms: float = 0.0) -> None:
+        if stop_on not in ("failure", "finding", "never"):
+            raise ValueError(f"stop_on must be 'failure', 'finding' or 'never', not {stop_on!r}")
+        if task_return not in ("abort", "delete"):
+            raise ValueError(f"task_return must be 'abort' or 'delete', not {task_return!r}")
+        self.seed = seed
+        self.strategy = strategy
+        self._strategy = None if strategy is None or type(strategy) is Strategy else strategy
+        self.stop_on = stop_on
+        self.task_return = task_return
+        self.livelock_limit = livelock_limit
+        self.boot_time_ns = int(boot_time_ms * 1e6)
+        self._mon: tuple = tuple(monitors)
+        self.now_ns = 0
+        self.findings: list[Finding] = []
+        self.log: list[str] = []
+        self.log_times: list[int] = []
+        self.hw: dict[str, Any] = {}
+        self.locals: dict[str, Any] = {}
+        self.boot_count = 0
+        self.n_choices = 0
+        self.n_sched_points = 0
+        self.choice_log: list[tuple[int, str, int]] = []
+        self.failed: Finding | None = None
+        self.serial_in: deque[int] = deque()
+        self._booted = False
+        self._stop = False
+        self.ended = False
+        self._n_wakers = 0
+        self._heap: list[list] = []
+        self._seq = 0
+        self._hash = 0
+        self._rngs: dict[str, random.Random] = {}
+        from emu.gpio import PinTable
+        self.pins = PinTable(self)
+        self._reset_machine()
+
+    # ------------------------------------------------------------------ machine state
+
+    def _reset_machine(self) -> None:
+        self.cores = [Core(i) for i in range(NUM_CORES)]
+        self.ready: list[deque[Task]] = [deque() for _ in range(configMAX_PRIORITIES)]
+        self.tasks: list[Task] = []
+        self._next_tid = 0
+        self._n_active = 0
+        self._n_alive = 0
+        self._main_started = False
+        self._cur: Task | None = None
+        self._isr_core: Core | None = None
+        self._restart_pending = False
+        self._dying = False
+        self._same_instant = 0
+        self._last_instant = -1
+        self.sys: dict[str, Any] = {}
+        for c in self.cores:
+            idle = self._new_task(f"IDLE{c.id}", None, None, 1024, 0, c.id, "freertos")
+            idle.is_idle = True
+            c.idle = idle
+            c.current = idle
+            idle.state = RUNNING
+            idle.core = c.id
+            isr = Task(-1 - c.id, f"ISR{c.id}", None, None, 0, configMAX_PRIORITIES, c.id, "")
+            isr.is_isr = True
+            isr.core = c.id
+            c.isr_actor = isr
+            c.idle_since = self.now_ns
+
+    def attach(self, monitor: Any) -> None:
+        """Attach a monitor (see :mod:`emu.hooks`) to this kernel."""
+        self._mon = self._mon + (monitor,)
+        if _current is self and hasattr(monitor, "on_start"):
+            monitor.on_start(self)
+
+    @property
+    def monitors(self) -> tuple:
+        return self._mon
+
+    @property
+    def current_task(self) -> Task | None:
+        """The running task, or ``None`` in kernel or ISR context."""
+        return None if self._isr_core is not None else self._cur
+
+    @property
+    def actor(self) -> Task | None:
+        """The running task, or the ISR pseudo-task of the core in an interrupt, or None."""
+        if self._isr_core is not None:
+            return self._isr_core.isr_actor
+        return self._cur
+
+    @property
+    def tick_count(self) -> int:
+        """Core 0's tick count (1 kHz)."""
+        return (self.now_ns // NS_PER_TICK) & 0xFFFFFFFF
+
+    def rng(self, name: str) -> random.Random:
+        """A deterministic random stream per (seed, name)."""
+        r = self._rngs.get(name)
+        if r is None:
+            r = random.Random(f"{self.seed}:{name}")
+            self._rngs[name] = r
+        return r
+
+    # ------------------------------------------------------------------ events
+
+    def call_at(self, t_ns: int, fn: Callable, *args: Any, waker: bool = False) -> Handle:
+        """Run ``fn(*args)`` in kernel context at ``t_ns``. ``waker``: it may wake tasks."""
+        if t_ns < self.now_ns:
+            t_ns = self.now_ns
+        self._seq += 1
+        ev = [int(t_ns), self._seq, fn, args, False]
+        heapq.heappush(self._heap, ev)
+        if waker:
+            self._n_wakers += 1
+            ev[2] = self._waker_call
+            ev[3] = (fn, args)
+        return Handle(ev, self, waker)
+
+    def _waker_call(self, fn: Callable, args: tuple) -> None:
+        self._n_wakers -= 1
+        fn(*args)
+
+    def _at(self, t_ns: int, fn: Callable, *args: Any) -> list:
+        self._seq += 1
+        ev = [t_ns, self._seq, fn, args, True]
+        heapq.heappush(self._heap, ev)
+        return ev
+
+    # ------------------------------------------------------------------ choice points
+
+    def choose(self, kind: str, n: int, task: Any = None) -> int:
+        """A choice point: the strategy's answer in ``[0, n)``, logged when non-zero."""
+        i = self.n_choices
+        self.n_choices = i + 1
+        s = self._strategy
+        if s is None or n <= 1:
+            return 0
+        a = int(s.choose(kind, n, task, i))
+        if a:
+            if not 0 <= a < n:
+                raise ValueError(f"strategy answered {a} to {kind} choice {i} with {n} options")
+            self.choice_log.append((i, kind, a))
+            self._hash = (self._hash * 1000003 ^ (i * 131 + a)) & 0xFFFFFFFFFFFFFFFF
+        return a
+
+    def sched_point(self) -> None:
+        """A scheduling point (every kernel API call, every shared access)."""
+        self.n_sched_points += 1
+        if self._mon:
+            for m in self._mon:
+                m.sched_point(self.now_ns, self.actor, self.n_sched_points)
+        s = self._strategy
+        if s is None or self._isr_core is not None or self._cur is None:
+            return
+        task = self._cur
+        if self.cores[task.core].crit:
+            return
+        d = self.choose("delay", s.max_delay_us + 1, task)
+        if d:
+            self.cpu_ns(d * 1000)
+
+    # ------------------------------------------------------------------ tasks
+
+    def _new_task(self, name: str, fn: Callable | None, arg: Any, stack: int, prio: int,
+                  affinity: int | None, site: str) -> Task:
+        t = Task(self._next_tid, name, fn, arg, stack, prio, affinity, site)
+        self._next_tid += 1
+        self.tasks.append(t)
+        self.ready[prio].append(t)
+        return t
+
+    def create_task(self, fn: Callable, name: str, stack: int, arg: Any, prio: int,
+                    affinity: int | None, site: str | None = None) -> Task:
+        """Create a task and make it ready (xTaskCreatePinnedToCore and friends)."""
+        if self._dying:
+            raise TaskKilled()
+        if not 0 <= prio < configMAX_PRIORITIES:
+            self._misuse(f"priority {prio} out of range 0..{configMAX_PRIORITIES - 1} "
+                         f"for task {name!r}")
+        if affinity == tskNO_AFFINITY:
+            affinity = None
+        if affinity is not None and affinity not in (0, 1):
+            self._misuse(f"core id {affinity} out of range (0, 1 or tskNO_AFFINITY) "
+                         f"for task {name!r}")
+        if not callable(fn):
+            self._misuse(f"task function for {name!r} is not callable")
+        t = self._new_task(str(name)[:16], fn, arg, int(stack), prio, affinity,
+                           site or caller_site(3))
+        t.state = BLOCKED  # not yet in the scheduler's view; _make_ready below
+        self.ready[prio].remove(t)
+        t.glet = greenlet(self._task_main, self._sched)
+        self._n_active += 1
+        self._n_alive += 1
+        if self._mon:
+            for m in self._mon:
+                m.task_create(self.now_ns, t, self.actor)
+        self._make_ready(t)
+        self._maybe_yield()
+        return t
+
+    def _task_main(self, task: Task) -> None:
+        try:
+            task.fn(task.arg)
+            if not task.extra.get("main") and self.task_return == "abort":
+                self._crash(task, FreeRTOSError(
+                    f"FreeRTOS Task \"{task.name}\" should not return, Aborting now!"),
+                    kind="misuse", tb=False)
+        except TaskKilled:
+            return
+        except _Restart:
+            return
+        except StopRun:
+            return
+        except BaseException as e:  # noqa: BLE001 - a task crash is a report, not a kernel error
+            self._crash(task, e)
+        if task.state != DELETED and not self._dying:
+            self._finish(task)
+
+    def delete_task(self, task: Task | None) -> None:
+        """vTaskDelete: ``None`` deletes the caller (which does not return)."""
+        me = self._cur
+        if task is None:
+            if me is None or self._isr_core is not None:
+                self._misuse("vTaskDelete(NULL) outside a task")
+            task = me
+        if task.is_idle:
+            self._misuse("the idle task cannot be deleted")
+        if task.state == DELETED:
+            self._misuse(f"vTaskDelete on task {task.name!r} that is already deleted")
+        self._finish(task)
+        if task is me:
+            self._switch_out()
+        elif task.glet is not None and task.glet:
+            self._at(self.now_ns, self._reap, task)
+
+    def _finish(self, task: Task) -> None:
+        self._remove_from_sched(task)
+        if task.held:
+            for mtx in list(task.held):
+                mtx._holder_deleted(task)
+        task.state = DELETED
+        self._n_alive -= 1
+        if self._mon:
+            for m in self._mon:
+                m.task_delete(self.now_ns, task)
+
+    def _reap(self, task: Task) -> None:
+        g = task.glet
+        if g is not None and not g.dead:
+            prev = self._cur
+            self._cur = task
+            try:
+                g.throw(TaskKilled())
+            finally:
+                self._cur = prev
+
+    @staticmethod
+    def _counted(t: Task) -> bool:
+        """Whether ``t`` counts as active (can still make progress) for deadlock detection."""
+        return t.state in (READY, RUNNING) or (t.state == BLOCKED and not t.forever)
+
+    def _remove_from_sched(self, task: Task) -> None:
+        """Take ``task`` out of the ready lists, its core and any wait list."""
+        if self._counted(task):
+            self._n_active -= 1
+        st = task.state
+        if st == RUNNING:
+            core = self.cores[task.core]
+            self._undispatch(core)
+            self._remove_ready(task)
+            self._reschedule(core)
+        elif st == READY:
+            self._remove_ready(task)
+        elif st == BLOCKED:
+            obj = task.wait_obj
+            if obj is not None and hasattr(obj, "_unwait"):
+                obj._unwait(task)
+            task.wake_gen += 1
+            task.forever = False
+
+    def suspend_task(self, task: Task | None) -> None:
+        """vTaskSuspend (``None``: the caller)."""
+        me = self._cur if self._isr_core is None else None
+        if task is None:
+            if me is None:
+                self._misuse("vTaskSuspend(NULL) outside a task")
+            task = me
+        if task.state in (SUSPENDED, DELETED):
+            return
+        if task is me:
+            self._check_may_block("vTaskSuspend")
+        self._remove_from_sched(task)
+        task.wake_result = None
+        task.wait_obj = None
+        task.state = SUSPENDED
+        if self._mon:
+            for m in self._mon:
+                m.task_state(self.now_ns, task, SUSPENDED, "suspended", None)
+        if task is me:
+            self._switch_out()
+
+    def resume_task(self, task: Task) -> bool:
+        """vTaskResume / xTaskResumeFromISR: returns True if it should preempt."""
+        if task.state != SUSPENDED:
+            return False
+        self._n_active += 1
+        self._make_ready(task)
+        self._maybe_yield()
+        return True
+
+    def set_priority(self, task: Task, prio: int) -> None:
+        """Change the effective priority, moving the task and applying preemption."""
+        if task.prio == prio:
+            return
+        st = task.state
+        if st in (READY, RUNNING):
+            self._remove_ready(task)
+            task.prio = prio
+            self.ready[prio].append(task)
+        else:
+            task.prio = prio
+            return
+        if st == READY:
+            self._preempt_for(task)
+        else:
+            core = self.cores[task.core]
+            if self._best_ready_prio(core.id) > prio:
+                self._yield_core(core)
+            self._check_rr(core)
+        self._maybe_yield()
+
+    def _best_ready_prio(self, cid: int) -> int:
+        for p in range(configMAX_PRIORITIES - 1, -1, -1):
+            for t in self.ready[p]:
+                if t.state == READY and (t.affinity is None or t.affinity == cid):
+                    return p
+        return -1
+
+    def _remove_ready(self, task: Task) -> None:
+        try:
+            self.ready[task.prio].remove(task)
+        except ValueError:
+            pass
+
+    # ------------------------------------------------------------------ scheduling core
+
+    def _eligible(self, t: Task, cid: int) -> bool:
+        return t.affinity is None or t.affinity == cid
+
+    def _select(self, core: Core) -> Task:
+        cid = core.id
+        ready = self.ready
+        for p in range(configMAX_PRIORITIES - 1, -1, -1):
+            dq = ready[p]
+            if not dq:
+                continue
+            for t in dq:
+                if t.state == READY and (t.affinity is None or t.affinity == cid):
+                    dq.remove(t)
+                    dq.append(t)
+                    return t
+        return core.idle  # pragma: no cover - idle is always ready
+
+    def _dispatch(self, core: Core, t: Task) -> None:
+        prev = core.current
+        core.current = t
+        t.state = RUNNING
+        t.core = core.id
+        t.last_core = core.id
+        if t.is_idle:
+            core.runnable = False
+            core.idle_since = self.now_ns
+        elif t.cost_left:
+            core.runnable = False
+            self._start_cost(t)
+        elif core.spin_mux is not None:
+            core.runnable = False
+        else:
+            core.runnable = True
+        self._hash = (self._hash * 1000003 ^ (self.now_ns * 7 + core.id * 3 + t.id * 65537)) \
+            & 0xFFFFFFFFFFFFFFFF
+        if self._mon and prev is not t:
+            for m in self._mon:
+                m.switch(self.now_ns, core.id, prev, t)
+        self._check_rr(core)
+
+    def _undispatch(self, core: Core) -> None:
+        t = core.current
+        if t.cost_left:
+            if not t.cost_deadline:  # a busy-wait keeps its absolute deadline
+                t.cost_left = max(0, t.cost_end - self.now_ns)
+            t.cost_gen += 1
+        core.runnable = False
+        if t.state == RUNNING:
+            t.state = READY
+        t.core = None
+
+    def _reschedule(self, core: Core) -> None:
+        """Pick what ``core`` runs now (its current task must already be undispatched)."""
+        self._dispatch(core, self._select(core))
+
+    def _start_cost(self, t: Task) -> None:
+        if t.cost_deadline:
+            end = t.cost_end
+            if end <= self.now_ns:
+                t.cost_left = 0
+                self.cores[t.core].runnable = True
+                return
+        else:
+            end = self.now_ns + t.cost_left
+            t.cost_end = end
+        t.cost_gen += 1
+        self._at(end, self._cost_done, t, t.cost_gen)
+
+    def _cost_done(self, t: Task, gen: int) -> None:
+        if t.cost_gen != gen or t.state != RUNNING:
+            return
+        t.cost_left = 0
+        self.cores[t.core].runnable = True
+
+    def _can_preempt(self, core: Core) -> bool:
+        return not (core.crit or core.sched_suspended or core.in_isr)
+
+    def _make_ready(self, t: Task, waker_core: int | None = None) -> None:
+        """Put ``t`` in its ready list and apply ESP-IDF's preemption rules."""
+        t.state = READY
+        self.ready[t.prio].append(t)
+        if self._mon:
+            for m in self._mon:
+                m.task_state(self.now_ns, t, READY, None, None)
+        self._preempt_for(t, waker_core)
+
+    def _preempt_for(self, t: Task, waker_core: int | None = None) -> None:
+        if waker_core is None:
+            if self._isr_core is not None:
+                waker_core = self._isr_core.id
+            elif self._cur is not None and self._cur.core is not None:
+                waker_core = self._cur.core
+            else:
+                waker_core = 0
+        order = (waker_core, 1 - waker_core)
+        for cid in order:
+            if t.affinity is not None and t.affinity != cid:
+                continue
+            core = self.cores[cid]
+            if t.prio > core.current.prio:
+                self._yield_core(core)
+                return
+        for cid in order:
+            if t.affinity is None or t.affinity == cid:
+                self._check_rr(self.cores[cid])
+
+    def _yield_core(self, core: Core) -> None:
+        """Make ``core`` reselect: now if it is not executing code, else at the next chance."""
+        if not self._can_preempt(core):
+            core.yield_pending = True
+            return
+        cur = self._cur
+        if self._isr_core is None and cur is not None and cur.core == core.id \
+                and cur.state == RUNNING:
+            core.yield_pending = True  # the caller yields when its API call finishes
+            return
+        self._undispatch(core)
+        self._reschedule(core)
+
+    def _maybe_yield(self) -> None:
+        """Called at the end of an API call: honour a pending yield of the caller's core."""
+        t = self._cur
+        if t is None or self._isr_core is not None:
+            return
+        core = self.cores[t.core] if t.core is not None else None
+        if core is None or not core.yield_pending or not self._can_preempt(core):
+            return
+        core.yield_pending = False
+        self._undispatch(core)
+        self._reschedule(core)
+        if core.current is t:
+            core.runnable = False  # still ours: keep running without a switch
+        else:
+            self._switch_out()
+
+    def _switch_out(self) -> None:
+        """Return to the scheduler from the running task; resumes when it is run again."""
+        if self._dying:
+            raise TaskKilled()
+        t = self._cur
+        self._sched.switch()
+        if self._dying or (t is not None and t.state == DELETED):
+            raise TaskKilled()
+
+    def _check_rr(self, core: Core) -> None:
+        """Ensure a tick event on ``core`` while an equal-priority task waits for it."""
+        if core.tick_ev is not None and core.tick_ev[2] is not None:
+            return
+        cur = core.current
+        dq = self.ready[cur.prio]
+        if len(dq) < 2:
+            return
+        cid = core.id
+        for t in dq:
+            if t.state == READY and (t.affinity is None or t.affinity == cid):
+                break
+        else:
+            return
+        period = NS_PER_TICK
+        phase = self.tick_phase_ns if cid == 1 else 0
+        n = (self.now_ns - phase) // period + 1
+        core.tick_ev = self._at(n * period + phase, self._tick, core)
+
+    def _tick(self, core: Core) -> None:
+        core.tick_ev = None
+        if not self._can_preempt(core):
+            core.yield_pending = True
+            return
+        cur = core.current
+        self._undispatch(core)
+        nxt = self._select(core)
+        if nxt is cur:
+            self._dispatch(core, cur)
+        else:
+            self._dispatch(core, nxt)
+
+    # ------------------------------------------------------------------ blocking
+
+    def _check_may_block(self, what: str) -> Task:
+        if self._dying:
+            raise TaskKilled()
+        if self._isr_core is not None:
+            self._misuse(f"{what}: blocking call from an ISR")
+        t = self._cur
+        if t is None:
+            raise FreeRTOSError(f"{what}: blocking call outside a task")
+        core = self.cores[t.core]
+        if core.crit:
+            self._misuse(f"{what}: blocking call inside a critical section "
+                         f"(portENTER_CRITICAL held on core {core.id})")
+        if core.sched_suspended:
+            self._misuse(f"{what}: blocking call with the scheduler suspended (vTaskSuspendAll)")
+        return t
+
+    def block(self, reason: str, obj: Any, ticks: int) -> Any:
+        """Block the running task on ``obj`` for up to ``ticks`` ticks (portMAX_DELAY: forever).
+
+        Returns what the waker passed to :meth:`wake`, or ``None`` on timeout.
+        """
+        t = self._check_may_block(reason)
+        core = self.cores[t.core]
+        self._undispatch(core)
+        self._remove_ready(t)
+        t.state = BLOCKED
+        t.wait_obj = obj
+        t.wait_reason = reason
+        t.wake_result = None
+        t.wake_gen += 1
+        if ticks >= portMAX_DELAY:
+            t.forever = True
+            self._n_active -= 1
+        elif ticks <= 0:
+            t.forever = False
+            self._at(self.now_ns, self._timeout, t, t.wake_gen)
+        else:
+            t.forever = False
+            wake_tick = self.now_ns // NS_PER_TICK + int(ticks)
+            self._at(wake_tick * NS_PER_TICK, self._timeout, t, t.wake_gen)
+        if self._mon:
+            for m in self._mon:
+                m.task_state(self.now_ns, t, BLOCKED, reason, obj)
+        self._reschedule(core)
+        self._switch_out()
+        return t.wake_result
+
+    def block_ns(self, ns: int, reason: str = "io", obj: Any = None) -> None:
+        """Block the running task for exactly ``ns`` (an I/O wait; its core runs others)."""
+        t = self._check_may_block(reason)
+        if ns <= 0:
+            return
+        core = self.cores[t.core]
+        self._undispatch(core)
+        self._remove_ready(t)
+        t.state = BLOCKED
+        t.wait_obj = obj
+        t.wait_reason = reason
+        t.forever = False
+        t.wake_gen += 1
+        self._at(self.now_ns + int(ns), self._io_done, t, t.wake_gen)
+        if self._mon:
+            for m in self._mon:
+                m.task_state(self.now_ns, t, BLOCKED, reason, obj)
+        self._reschedule(core)
+        self._switch_out()
+
+    def _io_done(self, t: Task, gen: int) -> None:
+        if t.wake_gen != gen or t.state != BLOCKED:
+            return
+        t.wait_obj = None
+        self._make_ready(t, t.last_core)
+
+    def _timeout(self, t: Task, gen: int) -> None:
+        if t.wake_gen != gen or t.state != BLOCKED:
+            return
+        c0 = self.cores[0]
+        if c0.crit or c0.sched_suspended:
+            c0.pended_wakes.append(t)  # the tick is held off; processed when core 0 allows it
+            return
+        obj = t.wait_obj
+        if obj is not None and hasattr(obj, "_unwait"):
+            obj._unwait(t)
+        t.wait_obj = None
+        t.wake_result = None
+        t.wake_gen += 1
+        if obj is not None and hasattr(obj, "_after_timeout"):
+            obj._after_timeout(t)
+        self._make_ready(t, 0)
+
+    def wake(self, t: Task, result: Any = True, obj: Any = None) -> None:
+        """Unblock ``t`` with ``result`` (the object calls this; preemption follows the rules)."""
+        if t.state != BLOCKED:
+            return
+        t.wake_result = result
+        t.wait_obj = None
+        t.wake_gen += 1
+        if t.forever:
+            self._n_active += 1
+            t.forever = False
+        if self._mon and obj is not None:
+            for m in self._mon:
+                m.wake(self.now_ns, self.actor, obj, t)
+        self._make_ready(t)
+
+    # ------------------------------------------------------------------ costs
+
+    def cpu_ns(self, ns: int, deadline: bool = False) -> None:
+        """Burn ``ns`` of CPU on the caller's core (preemptible; resumes with what is left).
+
+        ``deadline=True`` makes it a busy-wait until now + ns (delayMicroseconds): time spent
+        preempted counts.
+        """
+        if ns <= 0:
+            return
+        if self._dying:
+            raise TaskKilled()
+        if self._isr_core is not None:
+            return  # ISR costs are not modelled
+        t = self._cur
+        if t is None:
+            raise FreeRTOSError("cpu cost outside a task")
+        core = self.cores[t.core]
+        t.cost_deadline = deadline
+        t.cost_left = int(ns)
+        if deadline:
+            t.cost_end = self.now_ns + int(ns)
+        self._start_cost(t)
+        core.runnable = False
+        self._switch_out()
+
+    # ------------------------------------------------------------------ critical sections
+
+    def enter_critical(self, mux: Any) -> None:
+        """portENTER_CRITICAL: interrupts off on the caller's core, then take the spinlock."""
+        if self._dying:
+            raise TaskKilled()
+        core = self._caller_core("portENTER_CRITICAL")
+        if mux.deleted:
+            self._misuse("portENTER_CRITICAL on a deleted portMUX")
+        if core.crit == 0:
+            core.crit_since = self.now_ns
+        core.crit += 1
+        core.crit_muxes.append(mux)
+        if mux.owner is None or mux.owner is core:
+            mux.owner = core
+            mux.count += 1
+            self._crit_event(core, mux, True, 0)
+            return
+        # the other core holds it: spin
+        core.spin_mux = mux
+        core.spin_since = self.now_ns
+        mux.spinners.append(core)
+        core.runnable = False
+        if self._isr_core is not None:
+            raise FreeRTOSError("portENTER_CRITICAL_ISR spinning on a mux held by the other core "
+                                "is not modelled")
+        self._switch_out()
+
+    def exit_critical(self, mux: Any) -> None:
+        """portEXIT_CRITICAL: release the spinlock; interrupts back on at nesting zero."""
+        core = self._caller_core("portEXIT_CRITICAL")
+        if mux.owner is not core or not core.crit_muxes:
+            self._misuse("portEXIT_CRITICAL on a portMUX this core does not hold")
+        core.crit -= 1
+        for i in range(len(core.crit_muxes) - 1, -1, -1):
+            if core.crit_muxes[i] is mux:
+                del core.crit_muxes[i]
+                break
+        mux.count -= 1
+        self._crit_event(core, mux, False, 0)
+        if mux.count == 0:
+            mux.owner = None
+            if mux.spinners:
+                if self.choose("spin", 2) == 1:
+                    self._at(self.now_ns, self._grant_spin, mux)
+                else:
+                    self._grant_spin(mux)
+        if core.crit == 0:
+            self._interrupts_on(core)
+
+    def _grant_spin(self, mux: Any) -> None:
+        if mux.owner is not None or not mux.spinners:
+            return
+        spinner = mux.spinners.pop(0)
+        mux.owner = spinner
+        mux.count += 1
+        spin = self.now_ns - spinner.spin_since
+        spinner.spin_total_ns += spin
+        spinner.spin_mux = None
+        if spinner.current.state == RUNNING and not spinner.current.cost_left:
+            spinner.runnable = True
+        self._crit_event(spinner, mux, True, spin)
+
+    def _crit_event(self, core: Core, mux: Any, enter: bool, spin: int) -> None:
+        if self._mon:
+            for m in self._mon:
+                m.crit(self.now_ns, core.id, mux, enter, spin)
+                m.sync(self.now_ns, self.actor if self.actor is not None else core.current,
+                       mux, not enter)
+
+    def _interrupts_on(self, core: Core) -> None:
+        if core.pended_wakes:
+            pend, core.pended_wakes = core.pended_wakes, []
+            for t in pend:
+                self._timeout(t, t.wake_gen)
+        if core.pended_isrs:
+            pend2, core.pended_isrs = core.pended_isrs, []
+            for args in pend2:
+                self._run_isr(*args)
+        if core.yield_pending and not core.sched_suspended and self._isr_core is None:
+            self._maybe_yield_core(core)
+
+    def _maybe_yield_core(self, core: Core) -> None:
+        cur = self._cur
+        if cur is not None and cur.core == core.id:
+            self._maybe_yield()
+        else:
+            core.yield_pending = False
+            self._undispatch(core)
+            self._reschedule(core)
+
+    def _caller_core(self, what: str) -> Core:
+        if self._isr_core is not None:
+            return self._isr_core
+        t = self._cur
+        if t is None or t.core is None:
+            raise FreeRTOSError(f"{what} outside a task")
+        return self.cores[t.core]
+
+    def suspend_all(self) -> None:
+        """vTaskSuspendAll: no context switch on the calling core until xTaskResumeAll."""
+        core = self._caller_core("vTaskSuspendAll")
+        core.sched_suspended += 1
+
+    def resume_all(self) -> bool:
+        """xTaskResumeAll: returns True if it yielded."""
+        core = self._caller_core("xTaskResumeAll")
+        if core.sched_suspended == 0:
+            self._misuse("xTaskResumeAll without vTaskSuspendAll")
+        core.sched_suspended -= 1
+        if core.sched_suspended == 0 and core.crit == 0:
+            had = core.yield_pending or bool(core.pended_wakes)
+            self._interrupts_on(core)
+            return had
+        return False
+
+    # ------------------------------------------------------------------ interrupts
+
+    def raise_interrupt(self, core_id: int, handler: Callable, *args: Any,
+                        at_ns: int | None = None, name: str = "isr") -> Handle:
+        """A device raises an interrupt on ``core_id``; ``handler(*args)`` runs as an ISR."""
+        return self.call_at(self.now_ns if at_ns is None else at_ns, self._run_isr,
+                            core_id, handler, args, name, waker=True)
+
+    def _run_isr(self, core_id: int, handler: Callable, args: tuple, name: str) -> None:
+        core = self.cores[core_id]
+        if core.crit:
+            core.pended_isrs.append((core_id, handler, args, name))
+            return
+        prev_isr = self._isr_core
+        self._isr_core = core
+        core.in_isr = True
+        if self._mon:
+            for m in self._mon:
+                m.isr(self.now_ns, core_id, name, True)
+        try:
+            handler(*args)
+        except (StopRun, TaskKilled):
+            raise
+        except BaseException as e:  # noqa: BLE001
+            self._crash(core.isr_actor, e)
+        finally:
+            core.in_isr = False
+            self._isr_core = prev_isr
+            if self._mon:
+                for m in self._mon:
+                    m.isr(self.now_ns, core_id, name, False)
+        if core.yield_pending and self._can_preempt(core):
+            core.yield_pending = False
+            cur = core.current
+            self._undispatch(core)
+            nxt = self._select(core)
+            self._dispatch(core, nxt if nxt is not cur else cur)
+
+    # ------------------------------------------------------------------ reports
+
+    def context(self) -> str:
+        """Where we are: task, core, virtual time (for error messages)."""
+        a = self.actor
+        where = "kernel" if a is None else f"task '{a.name}' core {a.core}"
+        return f"[{where}, t={self.now_ns / 1e6:.6f} ms]"
+
+    def _misuse(self, msg: str) -> None:
+        raise FreeRTOSError(f"{msg} {self.context()}")
+
+    def report(self, kind: str, message: str, *, severity: str = "error",
+               stop: bool | None = None, **fields: Any) -> Finding:
+        """Record a finding; stop the run if the stop policy says so."""
+        a = self.actor
+        f = Finding(kind=kind, message=message, time_ns=self.now_ns,
+                    task=fields.pop("task", a.name if a is not None else None),
+                    core=fields.pop("core", a.core if a is not None else None),
+                    tasks=tuple(fields.pop("tasks", ())), sites=tuple(fields.pop("sites", ())),
+                    severity=severity, data=fields)
+        self.findings.append(f)
+        if self._mon:
+            for m in self._mon:
+                m.finding(f)
+        if stop is None:
+            stop = self.stop_on == "finding" or (
+                self.stop_on == "failure" and severity == "failure")
+        if stop and self.failed is None:
+            self.failed = f
+            self._stop = True
+        return f
+
+    def _crash(self, task: Task, e: BaseException, kind: str | None = None,
+               tb: bool = True) -> None:
+        if kind is None:
+            kind = "misuse" if isinstance(e, FreeRTOSError) else "crash"
+        core = task.core if task.core is not None else task.last_core
+        text = "".join(traceback.format_exception(type(e), e, e.__traceback__)) if tb else ""
+        msg = (f"Guru Meditation Error: Core {core} panic'ed ({type(e).__name__}) in task "
+               f"'{task.name}' at t={self.now_ns / 1e6:.6f} ms: {e}")
+        self.report(kind, msg + ("\n" + text if text else ""), severity="failure",
+                    task=task.name, core=core, traceback=text, exception=e)
+
+    # ------------------------------------------------------------------ Serial log
+
+    def serial_write_line(self, line: str) -> None:
+        """A complete Serial line, recorded with its virtual timestamp."""
+        self.log.append(line)
+        self.log_times.append(self.now_ns)
+        self._hash = (self._hash * 1000003 ^ zlib.crc32(line.encode())) & 0xFFFFFFFFFFFFFFFF
+        if self._mon:
+            for m in self._mon:
+                m.event(self.now_ns, self.actor, "serial", {"line": line})
+
+    def event(self, kind: str, **fields: Any) -> None:
+        """A device, bus or user event for the monitors and the trace."""
+        if self._mon:
+            a = self.actor
+            for m in self._mon:
+                m.event(self.now_ns, a, kind, fields)
+
+    def access(self, cell: Any, write: bool, site: str) -> None:
+        """An instrumented shared access: a scheduling point, reported to the monitors."""
+        if self._mon:
+            a = self.actor
+            for m in self._mon:
+                m.access(self.now_ns, a, cell, write, site)
+        self.sched_point()
+
+    def locks_held(self, actor: Any) -> tuple:
+        """The mutexes ``actor`` holds and the muxes its core holds (for lockset analysis)."""
+        if actor is None:
+            return ()
+        held = tuple(actor.held) if not actor.is_isr else ()
+        core = self.cores[actor.core] if actor.core is not None else None
+        if core is not None and core.crit_muxes:
+            return held + tuple(core.crit_muxes)
+        return held
+
+    def event_hash(self) -> str:
+        """A hash over the run's switches, Serial lines and non-nominal answers (determinism)."""
+        return f"{self._hash:016x}-{self.n_choices:x}"
+
+    # ------------------------------------------------------------------ restart
+
+    def restart(self) -> None:
+        """esp_restart: every task ends and the app starts again; devices keep their state."""
+        self._restart_pending = True
+        if self._cur is not None and self._isr_core is None:
+            raise _Restart()
+
+    def _do_restart(self) -> None:
+        self._kill_all()
+        kept = [ev for ev in self._heap if not ev[4] and ev[2] is not None]
+        self._heap[:] = kept
+        heapq.heapify(self._heap)
+        self.boot_count += 1
+        self.locals = {}
+        self.sys = {}
+        self.serial_write_line("ets Jun  8 2016 00:22:57")
+        self.serial_write_line("rst:0xc (RTC_SW_CPU_RST),boot:0x8 (SPI_FAST_FLASH_BOOT)")
+        self._reset_machine()
+        self._boot(self.now_ns + self.boot_time_ns)
+
+    def _kill_all(self) -> None:
+        self._dying = True
+        for t in list(self.tasks):
+            g = t.glet
+            if not t.is_idle:
+                t.state = DELETED
+            if g is not None and not g.dead and g is not greenlet.getcurrent():
+                self._cur = t
+                try:
+                    g.throw(TaskKilled())
+                except TaskKilled:
+                    pass
+        self._cur = None
+        self._dying = False
+        # drop pending task events: they reference dead tasks and check their state anyway
+
+    # ------------------------------------------------------------------ run
+
+    def _boot(self, at_ns: int) -> None:
+        self.tick_phase_ns = self.choose("tick_phase", 1000) * 1000
+        if self._strategy is not None:
+            self._strategy.begin(self)
+        self._at(at_ns, self._start_main)
+        for m in self._mon:
+            m.on_start(self)
+
+    def _start_main(self) -> None:
+        self._main_started = True
+        t = self.create_task(self._app_main_wrapper, "main", 3584, None, 1, 0, site="esp-idf")
+        t.extra["main"] = True
+
+    def _app_main_wrapper(self, _arg: Any) -> None:
+        self._app_main()
+
+    def run(self, app_main: Callable[[], Any] | None = None,
+            until_ms: float | None = None) -> Kernel:
+        """Run ``app_main`` as ESP-IDF's main task until ``until_ms``, no task left, or failure.
+
+        A run stopped at ``until_ms`` can be continued with ``k.run(until_ms=later)``; the
+        tasks are ended by :meth:`close` (or when the run ends for good).
+        """
+        global _current
+        if _current is not None and _current is not self:
+            raise RuntimeError("another Kernel is running in this thread")
+        if app_main is not None:
+            if self._booted:
+                raise RuntimeError("this Kernel already ran a program; continue it with "
+                                   "k.run(until_ms=...) or make a new Kernel")
+            self._app_main = app_main
+        elif not self._booted:
+            raise RuntimeError("k.run() needs an app_main the first time")
+        self._sched = greenlet.getcurrent()
+        for t in self.tasks:
+            if t.glet is not None and not t.glet.dead:
+                t.glet.parent = self._sched
+        until_ns = None if until_ms is None else int(round(until_ms * 1_000_000))
+        prev = _current
+        _current = self
+        try:
+            if not self._booted:
+                self._booted = True
+                self._boot(self.now_ns)
+            self.ended = self._loop(until_ns)
+        finally:
+            if self.ended or self._stop:
+                self._kill_all()
+            _current = prev
+            for m in self._mon:
+                m.on_end(self)
+        return self
+
+    def close(self) -> None:
+        """End every task of a paused run (their ``finally`` blocks run now, deterministically)."""
+        global _current
+        prev = _current
+        _current = self
+        try:
+            self._kill_all()
+        finally:
+            _current = prev
+
+    def _loop(self, until_ns: int | None) -> bool:
+        """The event loop; returns True when the run is over (not merely paused at until)."""
+        heap = self._heap
+        c0, c1 = self.cores
+        pop = heapq.heappop
+        while not self._stop:
+            if c0.runnable or c1.runnable:
+                if c0.runnable and c1.runnable:
+                    core = c1 if self.choose("order", 2) else c0
+                else:
+                    core = c0 if c0.runnable else c1
+                core.runnable = False
+                t = core.current
+                now = self.now_ns
+                if now == self._last_instant:
+                    self._same_instant += 1
+                    if self._same_instant > self.livelock_limit:
+                        self._cur = t
+                        self.report("livelock", f"task '{t.name}' ran {self.livelock_limit} "
+                                    f"times without virtual time advancing (a busy loop with "
+                                    f"no delay or cost?)", severity="failure")
+                        self._cur = None
+                        return True
+                else:
+                    self._last_instant = now
+                    self._same_instant = 0
+                self._cur = t
+                t.glet.switch(t)
+                self._cur = None
+                if self._restart_pending:
+                    self._restart_pending = False
+                    self._do_restart()
+                continue
+            if self._main_started:
+                if self._n_alive <= 0:
+                    return True  # no task left
+                if self._n_active <= 0 and self._n_wakers <= 0:
+                    self._report_deadlock()
+                    return True
+            if not heap:
+                return True
+            ev = heap[0]
+            if until_ns is not None and ev[0] > until_ns:
+                self.now_ns = max(self.now_ns, until_ns)
+                return False
+            pop(heap)
+            fn = ev[2]
+            if fn is None:
+                continue
+            self.now_ns = ev[0]
+            fn(*ev[3])
+            if self._restart_pending:
+                self._restart_pending = False
+                self._do_restart()
+        return True
+
+    def _report_deadlock(self) -> None:
+        waits = []
+        for t in self.tasks:
+            if t.is_idle or t.state == DELETED:
+                continue
+            if t.state == SUSPENDED:
+                waits.append(f"'{t.name}' is suspended")
+            else:
+                obj = t.wait_obj
+                what = getattr(obj, "describe", lambda: repr(obj))() if obj is not None else "?"
+                waits.append(f"'{t.name}' waits forever ({t.wait_reason}) on {what}")
+        self.report("deadlock", "every task is blocked for ever: " + "; ".join(waits),
+                    severity="failure", task=None, core=None,
+                    tasks=[t.name for t in self.tasks if not t.is_idle and t.state != DELETED])

@@ -1,0 +1,473 @@
+"""FreeRTOS kernel objects: wait lists, semaphores and mutexes, queues, event groups, portMUX.
+
+Each object keeps its waiters highest priority first, FIFO among equals (as FreeRTOS event
+lists do), and reports takes, gives, wakes and happens-before edges to the kernel's monitors.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+from emu.kernel import BLOCKED, Kernel, Task, caller_site, portMAX_DELAY
+
+_IMMUTABLE = (int, float, bool, str, bytes, type(None), tuple, frozenset)
+
+
+class WaitList:
+    """Tasks blocked on one side of an object, highest priority first, FIFO among equals."""
+
+    __slots__ = ("tasks",)
+
+    def __init__(self) -> None:
+        self.tasks: list[Task] = []
+
+    def add(self, t: Task) -> None:
+        ts = self.tasks
+        i = len(ts)
+        while i > 0 and ts[i - 1].prio < t.prio:
+            i -= 1
+        ts.insert(i, t)
+
+    def remove(self, t: Task) -> bool:
+        try:
+            self.tasks.remove(t)
+            return True
+        except ValueError:
+            return False
+
+    def pop(self) -> Task | None:
+        return self.tasks.pop(0) if self.tasks else None
+
+    def __len__(self) -> int:
+        return len(self.tasks)
+
+    def __bool__(self) -> bool:
+        return bool(self.tasks)
+
+
+class KObject:
+    """Common state of a kernel object: its kernel, name, creation site, deleted flag."""
+
+    kind = "object"
+
+    def __init__(self, k: Kernel, name: str | None, site: str) -> None:
+        self.k = k
+        self.site = site
+        self.name = name or f"{self.kind}@{site}"
+        self.deleted = False
+
+    def describe(self) -> str:
+        return f"{self.kind} '{self.name}'"
+
+    def __repr__(self) -> str:
+        return f"<{self.describe()}>"
+
+    def _alive(self, what: str) -> None:
+        if self.deleted:
+            self.k._misuse(f"{what}: use of deleted {self.describe()} (created at {self.site})")
+
+    def _api(self, op: str, ok: bool, value: Any = None) -> None:
+        k = self.k
+        if k._mon:
+            a = k.actor
+            for m in k._mon:
+                m.api(k.now_ns, a, op, self, ok, value)
+
+    def _sync(self, release: bool) -> None:
+        k = self.k
+        if k._mon:
+            a = k.actor
+            for m in k._mon:
+                m.sync(k.now_ns, a, self, release)
+
+
+class Semaphore(KObject):
+    """Binary, counting, mutex and recursive-mutex semaphores (FreeRTOS semantics)."""
+
+    def __init__(self, k: Kernel, kind: str, max_count: int, initial: int,
+                 name: str | None = None, site: str | None = None) -> None:
+        self.kind = kind
+        super().__init__(k, name, site or caller_site(3))
+        self.max_count = max_count
+        self.count = initial
+        self.holder: Task | None = None
+        self.recursion = 0
+        self.takers = WaitList()
+
+    @property
+    def is_mutex(self) -> bool:
+        return self.kind in ("mutex", "recursive_mutex")
+
+    def _unwait(self, t: Task) -> None:
+        self.takers.remove(t)
+
+    def _after_timeout(self, t: Task) -> None:
+        """vTaskPriorityDisinheritAfterTimeout: lower the holder to what the waiters still need."""
+        self._api("timeout", False, self.count)
+        h = self.holder
+        if self.is_mutex and h is not None and len(h.held) == 1:
+            need = max([w.prio for w in self.takers.tasks] + [h.base_prio])
+            if need != h.prio:
+                self.k.set_priority(h, need)
+
+    def _holder_deleted(self, t: Task) -> None:
+        """The holder was deleted while holding: the mutex stays taken (as in FreeRTOS)."""
+
+    def take(self, ticks: int, recursive: bool = False) -> bool:
+        k = self.k
+        k.sched_point()
+        self._alive("xSemaphoreTake")
+        if self.is_mutex and k._isr_core is not None:
+            k._misuse(f"xSemaphoreTake on {self.describe()} from an ISR (mutexes are not "
+                      f"ISR-safe)")
+        me = k._cur
+        if recursive:
+            if self.kind != "recursive_mutex":
+                k._misuse(f"xSemaphoreTakeRecursive on non-recursive {self.describe()}")
+            if self.holder is me:
+                self.recursion += 1
+                self._api("take", True, self.recursion)
+                return True
+        elif self.kind == "recursive_mutex":
+            k._misuse(f"xSemaphoreTake on recursive {self.describe()}: use "
+                      f"xSemaphoreTakeRecursive")
+        deadline = None
+        while True:
+            if self.count > 0:
+                self._acquire(me)
+                return True
+            left = remaining(k, ticks, deadline)
+            if left == 0:
+                self._api("take", False, self.count)
+                return False
+            if deadline is None:
+                deadline = k.now_ns // 1_000_000 + ticks
+            if self.is_mutex and self.holder is me:
+                k._misuse(f"task '{me.name}' takes {self.describe()} it already holds "
+                          f"(deadlock: FreeRTOS mutexes are not recursive)")
+            k._check_may_block("xSemaphoreTake")
+            if self.is_mutex and self.holder is not None and self.holder.prio < me.prio:
+                k.set_priority(self.holder, me.prio)  # priority inheritance, holder only
+            self.takers.add(me)
+            k.block("take", self, left)
+
+    def _acquire(self, me: Task | None) -> None:
+        self.count -= 1
+        if self.is_mutex:
+            self.holder = me
+            self.recursion = 1
+            if me is not None:
+                me.held.append(self)
+        self._api("take", True, self.count)
+        self._sync(False)
+
+    def give(self, recursive: bool = False, from_isr: bool = False) -> bool:
+        k = self.k
+        if not from_isr:
+            k.sched_point()
+        self._alive("xSemaphoreGive")
+        me = k.actor
+        if self.is_mutex:
+            if k._isr_core is not None:
+                k._misuse(f"xSemaphoreGive on {self.describe()} from an ISR (mutexes are not "
+                          f"ISR-safe)")
+            if self.holder is not me:
+                who = self.holder.name if self.holder is not None else "nobody"
+                k._misuse(f"task '{me.name if me else '?'}' gives {self.describe()} held by "
+                          f"{who}")
+            if recursive != (self.kind == "recursive_mutex"):
+                k._misuse(f"{'xSemaphoreGiveRecursive' if recursive else 'xSemaphoreGive'} "
+                          f"on {self.describe()}")
+            self.recursion -= 1
+            if self.recursion > 0:
+                self._api("give", True, self.recursion)
+                return True
+            self.holder = None
+            me.held.remove(self)
+            if me.prio != me.base_prio and not me.held:
+                k.set_priority(me, me.base_prio)  # disinherit when it holds no mutex
+        elif self.count >= self.max_count:
+            self._api("give", False, self.count)
+            return False
+        self._sync(True)
+        self.count += 1
+        self._api("give", True, self.count)
+        w = self.takers.pop()
+        if w is not None:
+            k.wake(w, True, self)  # it retries the take when it runs, as in FreeRTOS
+        if not from_isr:
+            k._maybe_yield()
+        return True
+
+    def delete(self) -> None:
+        self._alive("vSemaphoreDelete")
+        if self.takers:
+            self.k._misuse(f"vSemaphoreDelete on {self.describe()} with tasks waiting on it")
+        if self.is_mutex and self.holder is not None:
+            self.k._misuse(f"vSemaphoreDelete on {self.describe()} held by task "
+                           f"'{self.holder.name}'")
+        self.deleted = True
+
+
+def remaining(k: Kernel, ticks: int, deadline: int | None) -> int:
+    """Ticks left of a wait that started with ``ticks`` and ends at tick ``deadline``."""
+    if ticks >= portMAX_DELAY:
+        return portMAX_DELAY
+    if deadline is None:
+        return ticks
+    return max(0, deadline - k.now_ns // 1_000_000)
+
+
+def copy_item(item: Any, item_size: int, where: str, k: Kernel) -> Any:
+    """Copy a queue item by value, as C's memcpy of ``item_size`` bytes does."""
+    if isinstance(item, (bytearray, memoryview)):
+        item = bytes(item)
+    if isinstance(item, bytes):
+        if item_size and len(item) != item_size:
+            k._misuse(f"{where}: item of {len(item)} bytes into a queue of {item_size}-byte items")
+        return item
+    if isinstance(item, _IMMUTABLE):
+        return item
+    return copy.deepcopy(item)
+
+
+class Queue(KObject):
+    """A FreeRTOS queue of fixed length; items are copied in and out."""
+
+    kind = "queue"
+
+    def __init__(self, k: Kernel, length: int, item_size: int, name: str | None = None,
+                 site: str | None = None) -> None:
+        super().__init__(k, name, site or caller_site(3))
+        if length <= 0:
+            k._misuse(f"xQueueCreate with length {length}")
+        self.length = length
+        self.item_size = item_size
+        self.items: list[Any] = []
+        self.receivers = WaitList()
+        self.senders = WaitList()
+
+    def _unwait(self, t: Task) -> None:
+        self.receivers.remove(t) or self.senders.remove(t)
+
+    def _after_timeout(self, t: Task) -> None:
+        self._api("timeout", False, len(self.items))
+
+    def send(self, item: Any, ticks: int, front: bool = False, from_isr: bool = False) -> bool:
+        k = self.k
+        if not from_isr:
+            k.sched_point()
+        self._alive("xQueueSend")
+        item = copy_item(item, self.item_size, "xQueueSend", k)
+        deadline = None
+        while len(self.items) >= self.length:
+            left = 0 if from_isr else remaining(k, ticks, deadline)
+            if left == 0:
+                self._api("send", False, len(self.items))
+                return False
+            if deadline is None:
+                deadline = k.now_ns // 1_000_000 + ticks
+            me = k._check_may_block("xQueueSend")
+            self.senders.add(me)
+            k.block("send", self, left)
+        self._put(item, front)
+        if not from_isr:
+            k._maybe_yield()
+        return True
+
+    def _put(self, item: Any, front: bool) -> None:
+        if front:
+            self.items.insert(0, item)
+        else:
+            self.items.append(item)
+        self._sync(True)
+        self._api("send", True, len(self.items))
+        w = self.receivers.pop()
+        if w is not None:
+            self.k.wake(w, True, self)
+
+    def overwrite(self, item: Any, from_isr: bool = False) -> bool:
+        k = self.k
+        if not from_isr:
+            k.sched_point()
+        self._alive("xQueueOverwrite")
+        if self.length != 1:
+            k._misuse(f"xQueueOverwrite on {self.describe()} of length {self.length} (only "
+                      f"length-1 queues)")
+        item = copy_item(item, self.item_size, "xQueueOverwrite", k)
+        lost = len(self.items)
+        self.items.clear()
+        if lost:
+            self._api("overwrite", True, lost)
+        self._put(item, False)
+        if not from_isr:
+            k._maybe_yield()
+        return True
+
+    def receive(self, ticks: int, peek: bool = False, from_isr: bool = False) -> tuple[bool, Any]:
+        k = self.k
+        if not from_isr:
+            k.sched_point()
+        self._alive("xQueueReceive")
+        deadline = None
+        while not self.items:
+            left = 0 if from_isr else remaining(k, ticks, deadline)
+            if left == 0:
+                self._api("peek" if peek else "receive", False, 0)
+                return False, None
+            if deadline is None:
+                deadline = k.now_ns // 1_000_000 + ticks
+            me = k._check_may_block("xQueueReceive")
+            self.receivers.add(me)
+            k.block("receive", self, left)
+        if peek:
+            item = self.items[0]
+            self._api("peek", True, len(self.items))
+            self._sync(False)
+            w = self.receivers.pop()  # a peek leaves the item: let the next receiver try
+            if w is not None:
+                k.wake(w, True, self)
+            return True, copy_item(item, 0, "xQueuePeek", k)
+        item = self.items.pop(0)
+        self._api("receive", True, len(self.items))
+        self._sync(False)
+        w = self.senders.pop()
+        if w is not None:
+            k.wake(w, True, self)
+        if not from_isr:
+            k._maybe_yield()
+        return True, item
+
+    def delete(self) -> None:
+        self._alive("vQueueDelete")
+        if self.receivers or self.senders:
+            self.k._misuse(f"vQueueDelete on {self.describe()} with tasks waiting on it")
+        self.deleted = True
+
+
+class EventGroup(KObject):
+    """FreeRTOS event group (24 usable bits on ESP-IDF)."""
+
+    kind = "event_group"
+    BITS = 0x00FFFFFF
+
+    def __init__(self, k: Kernel, name: str | None = None, site: str | None = None) -> None:
+        super().__init__(k, name, site or caller_site(3))
+        self.bits = 0
+        self.waiters: list[tuple[Task, int, bool, bool]] = []
+
+    def _unwait(self, t: Task) -> None:
+        self.waiters = [w for w in self.waiters if w[0] is not t]
+
+    def _after_timeout(self, t: Task) -> None:
+        self._api("evt_wait", False, self.bits)
+
+    @staticmethod
+    def _met(bits: int, want: int, wait_all: bool) -> bool:
+        return (bits & want) == want if wait_all else bool(bits & want)
+
+    def set(self, bits: int, from_isr: bool = False) -> int:
+        k = self.k
+        if not from_isr:
+            k.sched_point()
+        self._alive("xEventGroupSetBits")
+        self.bits |= bits & self.BITS
+        self._sync(True)
+        self._api("evt_set", True, self.bits)
+        clear = 0
+        keep = []
+        woken = []
+        for w in self.waiters:
+            t, want, wait_all, clear_exit = w
+            if self._met(self.bits, want, wait_all):
+                woken.append((t, self.bits))
+                if clear_exit:
+                    clear |= want
+            else:
+                keep.append(w)
+        self.waiters = keep
+        for t, value in woken:
+            k.wake(t, ("bits", value), self)
+        self.bits &= ~clear
+        result = self.bits
+        if not from_isr:
+            k._maybe_yield()
+        return result
+
+    def clear(self, bits: int) -> int:
+        self.k.sched_point()
+        self._alive("xEventGroupClearBits")
+        before = self.bits
+        self.bits &= ~bits
+        self._api("evt_clear", True, self.bits)
+        return before
+
+    def wait(self, want: int, clear_exit: bool, wait_all: bool, ticks: int) -> int:
+        k = self.k
+        k.sched_point()
+        self._alive("xEventGroupWaitBits")
+        if self._met(self.bits, want, wait_all):
+            value = self.bits
+            if clear_exit:
+                self.bits &= ~want
+            self._api("evt_wait", True, value)
+            self._sync(False)
+            return value
+        if ticks == 0:
+            self._api("evt_wait", False, self.bits)
+            return self.bits
+        me = k._check_may_block("xEventGroupWaitBits")
+        self.waiters.append((me, want, wait_all, clear_exit))
+        got = k.block("event", self, ticks)
+        if got:
+            self._api("evt_wait", True, got[1])
+            self._sync(False)
+            return got[1]
+        return self.bits
+
+    def sync(self, set_bits: int, want: int, ticks: int) -> int:
+        """xEventGroupSync: set ``set_bits`` then wait for all of ``want``, clearing them."""
+        self._alive("xEventGroupSync")
+        original = self.bits
+        self.set(set_bits)
+        if ((original | set_bits) & want) == want:
+            self.bits &= ~want
+            return original | set_bits
+        return self.wait(want, True, True, ticks)
+
+    def delete(self) -> None:
+        self._alive("vEventGroupDelete")
+        for t, *_ in self.waiters:
+            self.k.wake(t, ("bits", 0), self)  # FreeRTOS unblocks waiters with 0
+        self.waiters = []
+        self.deleted = True
+
+
+class PortMux:
+    """An ESP-IDF spinlock (``portMUX_TYPE``): owned by a core, recursive on that core."""
+
+    __slots__ = ("owner", "count", "spinners", "deleted", "site", "name")
+
+    def __init__(self, site: str, name: str | None = None) -> None:
+        self.owner: Any = None
+        self.count = 0
+        self.spinners: list[Any] = []
+        self.deleted = False
+        self.site = site
+        self.name = name or f"portMUX@{site}"
+
+    @property
+    def kind(self) -> str:
+        return "portmux"
+
+    def describe(self) -> str:
+        return self.name
+
+    def __repr__(self) -> str:
+        return f"<{self.name}>"
+
+
+def blocked_on(t: Task) -> Any:
+    """What ``t`` waits on, or None."""
+    return t.wait_obj if t.state == BLOCKED else None
