@@ -200,9 +200,9 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "millis", "micros", "delay", "delayMicroseconds", "yield_", "pinMode", "digitalWrite",
     "digitalRead", "analogRead", "analogReadMilliVolts", "attachInterrupt", "detachInterrupt",
-    "digitalPinToInterrupt", "Serial", "Wire", "HIGH", "LOW", "INPUT", "OUTPUT", "INPUT_PULLUP",
+    "digitalPinToInterrupt", "Serial", "HIGH", "LOW", "INPUT", "OUTPUT", "INPUT_PULLUP",
     "INPUT_PULLDOWN", "OUTPUT_OPEN_DRAIN", "RISING", "FALLING", "CHANGE", "arduino_main",
     "feed_serial", "HardwareSerial",
 ]
-if importlib.util.find_spec("emu.wire") is None:  # the Wire port may be absent in a partial tree
-    __all__.remove("Wire")
+if importlib.util.find_spec("emu.wire") is not None:  # Wire is a lazy attribute (no cycle)
+    __all__.append("Wire")

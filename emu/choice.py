@@ -23,7 +23,7 @@ CHOICE_KINDS: dict[str, str] = {
 class Strategy:
     """Answers choice points. Subclasses override :meth:`choose`; the base answers 0 (nominal)."""
 
-    #: Largest delay (µs) the kernel offers at a scheduling point ("delay" choices get n = this + 1).
+    #: Largest delay (µs) offered at a scheduling point ("delay" choices get n = this + 1).
     max_delay_us: int = 0
 
     def begin(self, kernel: Any) -> None:

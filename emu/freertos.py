@@ -280,11 +280,15 @@ def xSemaphoreCreateRecursiveMutex() -> Semaphore:
 
 
 def xSemaphoreTake(xSemaphore: Semaphore, xBlockTime: int) -> int:
-    return pdTRUE if _obj(xSemaphore, "xSemaphoreTake").take(xBlockTime) else pdFALSE
+    if xSemaphore is None:
+        _obj(xSemaphore, "xSemaphoreTake")
+    return pdTRUE if xSemaphore.take(xBlockTime) else pdFALSE
 
 
 def xSemaphoreGive(xSemaphore: Semaphore) -> int:
-    return pdTRUE if _obj(xSemaphore, "xSemaphoreGive").give() else pdFALSE
+    if xSemaphore is None:
+        _obj(xSemaphore, "xSemaphoreGive")
+    return pdTRUE if xSemaphore.give() else pdFALSE
 
 
 def xSemaphoreTakeRecursive(xMutex: Semaphore, xBlockTime: int) -> int:

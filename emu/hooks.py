@@ -15,7 +15,7 @@ class Monitor:
     """Base class with a no-op for every kernel event."""
 
     def on_start(self, kernel: Any) -> None:
-        """The run begins (also called again after an ``esp_restart`` with ``kernel.boot_count``)."""
+        """The run begins (and again after each ``esp_restart``; see ``kernel.boot_count``)."""
 
     def on_end(self, kernel: Any) -> None:
         """The run ended (until reached, no task left, or a failure)."""

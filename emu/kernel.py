@@ -39,7 +39,7 @@ _current: Kernel | None = None
 def current_kernel() -> Kernel:
     """The kernel of the running task (or the one whose run is in progress)."""
     if _current is None:
-        raise RuntimeError("no emulated kernel is running (call this from a task inside Kernel.run)")
+        raise RuntimeError("no emulated kernel is running (call this from a task in Kernel.run)")
     return _current
 
 
@@ -212,6 +212,7 @@ class Kernel:
     def _reset_machine(self) -> None:
         self.cores = [Core(i) for i in range(NUM_CORES)]
         self.ready: list[deque[Task]] = [deque() for _ in range(configMAX_PRIORITIES)]
+        self._mask = 0
         self.tasks: list[Task] = []
         self._next_tid = 0
         self._n_active = 0
@@ -223,9 +224,12 @@ class Kernel:
         self._dying = False
         self._same_instant = 0
         self._last_instant = -1
+        self._sp_same = 0
+        self._sp_instant = -1
         self.sys: dict[str, Any] = {}
         for c in self.cores:
             idle = self._new_task(f"IDLE{c.id}", None, None, 1024, 0, c.id, "freertos")
+            self._remove_ready(idle)  # idle is the fallback of _select, never in a ready list
             idle.is_idle = True
             c.idle = idle
             c.current = idle
@@ -311,12 +315,19 @@ class Kernel:
             if not 0 <= a < n:
                 raise ValueError(f"strategy answered {a} to {kind} choice {i} with {n} options")
             self.choice_log.append((i, kind, a))
-            self._hash = (self._hash * 1000003 ^ (i * 131 + a)) & 0xFFFFFFFFFFFFFFFF
+            self._hash = hash((self._hash, i, a))
         return a
 
     def sched_point(self) -> None:
         """A scheduling point (every kernel API call, every shared access)."""
         self.n_sched_points += 1
+        if self.now_ns == self._sp_instant:
+            self._sp_same += 1
+            if self._sp_same > self.livelock_limit:
+                self._livelock()
+        else:
+            self._sp_instant = self.now_ns
+            self._sp_same = 0
         if self._mon:
             for m in self._mon:
                 m.sched_point(self.now_ns, self.actor, self.n_sched_points)
@@ -330,6 +341,13 @@ class Kernel:
         if d:
             self.cpu_ns(d * 1000)
 
+    def _livelock(self) -> None:
+        t = self.actor
+        self.report("livelock", f"'{t.name if t else 'kernel'}' passed {self.livelock_limit} "
+                    f"scheduling points without virtual time advancing (a busy loop with no "
+                    f"delay or cost?)", severity="failure")
+        raise StopRun()
+
     # ------------------------------------------------------------------ tasks
 
     def _new_task(self, name: str, fn: Callable | None, arg: Any, stack: int, prio: int,
@@ -338,6 +356,7 @@ class Kernel:
         self._next_tid += 1
         self.tasks.append(t)
         self.ready[prio].append(t)
+        self._mask |= 1 << prio
         return t
 
     def create_task(self, fn: Callable, name: str, stack: int, arg: Any, prio: int,
@@ -358,7 +377,7 @@ class Kernel:
         t = self._new_task(str(name)[:16], fn, arg, int(stack), prio, affinity,
                            site or caller_site(3))
         t.state = BLOCKED  # not yet in the scheduler's view; _make_ready below
-        self.ready[prio].remove(t)
+        self._remove_ready(t)
         t.glet = greenlet(self._task_main, self._sched)
         self._n_active += 1
         self._n_alive += 1
@@ -487,7 +506,7 @@ class Kernel:
         if st in (READY, RUNNING):
             self._remove_ready(task)
             task.prio = prio
-            self.ready[prio].append(task)
+            self._add_ready(task)
         else:
             task.prio = prio
             return
@@ -501,6 +520,7 @@ class Kernel:
         self._maybe_yield()
 
     def _best_ready_prio(self, cid: int) -> int:
+        """Highest priority of a ready task core ``cid`` may run (-1: only idle)."""
         for p in range(configMAX_PRIORITIES - 1, -1, -1):
             for t in self.ready[p]:
                 if t.state == READY and (t.affinity is None or t.affinity == cid):
@@ -508,10 +528,17 @@ class Kernel:
         return -1
 
     def _remove_ready(self, task: Task) -> None:
+        dq = self.ready[task.prio]
         try:
-            self.ready[task.prio].remove(task)
+            dq.remove(task)
         except ValueError:
-            pass
+            return
+        if not dq:
+            self._mask &= ~(1 << task.prio)
+
+    def _add_ready(self, task: Task) -> None:
+        self.ready[task.prio].append(task)
+        self._mask |= 1 << task.prio
 
     # ------------------------------------------------------------------ scheduling core
 
@@ -519,17 +546,20 @@ class Kernel:
         return t.affinity is None or t.affinity == cid
 
     def _select(self, core: Core) -> Task:
+        """The first ready task of the highest priority this core may run (moved to the end)."""
         cid = core.id
         ready = self.ready
-        for p in range(configMAX_PRIORITIES - 1, -1, -1):
+        mask = self._mask
+        while mask:
+            p = mask.bit_length() - 1
             dq = ready[p]
-            if not dq:
-                continue
             for t in dq:
                 if t.state == READY and (t.affinity is None or t.affinity == cid):
-                    dq.remove(t)
-                    dq.append(t)
+                    if dq[-1] is not t:
+                        dq.remove(t)
+                        dq.append(t)
                     return t
+            mask &= ~(1 << p)
         return core.idle  # pragma: no cover - idle is always ready
 
     def _dispatch(self, core: Core, t: Task) -> None:
@@ -548,12 +578,12 @@ class Kernel:
             core.runnable = False
         else:
             core.runnable = True
-        self._hash = (self._hash * 1000003 ^ (self.now_ns * 7 + core.id * 3 + t.id * 65537)) \
-            & 0xFFFFFFFFFFFFFFFF
+        self._hash = hash((self._hash, self.now_ns, core.id, t.id))
         if self._mon and prev is not t:
             for m in self._mon:
                 m.switch(self.now_ns, core.id, prev, t)
-        self._check_rr(core)
+        if not t.is_idle and len(self.ready[t.prio]) > 1:
+            self._check_rr(core)
 
     def _undispatch(self, core: Core) -> None:
         t = core.current
@@ -595,7 +625,7 @@ class Kernel:
     def _make_ready(self, t: Task, waker_core: int | None = None) -> None:
         """Put ``t`` in its ready list and apply ESP-IDF's preemption rules."""
         t.state = READY
-        self.ready[t.prio].append(t)
+        self._add_ready(t)
         if self._mon:
             for m in self._mon:
                 m.task_state(self.now_ns, t, READY, None, None)
@@ -613,17 +643,21 @@ class Kernel:
         for cid in order:
             if t.affinity is not None and t.affinity != cid:
                 continue
-            core = self.cores[cid]
-            if t.prio > core.current.prio:
-                self._yield_core(core)
+            cur = self.cores[cid].current
+            if t.prio > cur.prio or cur.is_idle:
+                self._yield_core(self.cores[cid], t)
                 return
         for cid in order:
             if t.affinity is None or t.affinity == cid:
                 self._check_rr(self.cores[cid])
 
-    def _yield_core(self, core: Core) -> None:
-        """Make ``core`` reselect: now if it is not executing code, else at the next chance."""
-        if not self._can_preempt(core):
+    def _yield_core(self, core: Core, woken: Task | None = None) -> None:
+        """Make ``core`` reselect: now if it is not executing code, else at the next chance.
+
+        ``woken``: the task that caused it; an idle core takes it without a search, since an
+        idle core that may switch has no other ready task it could run.
+        """
+        if core.crit or core.sched_suspended or core.in_isr:
             core.yield_pending = True
             return
         cur = self._cur
@@ -631,8 +665,12 @@ class Kernel:
                 and cur.state == RUNNING:
             core.yield_pending = True  # the caller yields when its API call finishes
             return
+        idle = core.current
         self._undispatch(core)
-        self._reschedule(core)
+        if woken is not None and idle.is_idle:
+            self._dispatch(core, woken)
+        else:
+            self._reschedule(core)
 
     def _maybe_yield(self) -> None:
         """Called at the end of an API call: honour a pending yield of the caller's core."""
@@ -651,21 +689,54 @@ class Kernel:
             self._switch_out()
 
     def _switch_out(self) -> None:
-        """Return to the scheduler from the running task; resumes when it is run again."""
+        """Leave the running task; it resumes when it is run again.
+
+        If another core has work at this same instant, switch to it directly (half the
+        greenlet switches of going through the scheduler); otherwise return to the scheduler.
+        """
         if self._dying:
             raise TaskKilled()
-        t = self._cur
-        self._sched.switch()
-        if self._dying or (t is not None and t.state == DELETED):
+        me = self._cur
+        nxt = None if (self._stop or self._restart_pending) else self._pick_runnable()
+        if nxt is None:
+            self._sched.switch()
+        elif nxt is not me:
+            self._cur = nxt
+            nxt.glet.switch(nxt)
+        if self._dying or (me is not None and me.state == DELETED):
             raise TaskKilled()
+
+    def _pick_runnable(self) -> Task | None:
+        """The task to run now: a runnable core's current task (the "order" choice if both)."""
+        c0, c1 = self.cores
+        if c0.runnable:
+            core = c1 if c1.runnable and self.choose("order", 2) else c0
+        elif c1.runnable:
+            core = c1
+        else:
+            return None
+        core.runnable = False
+        now = self.now_ns
+        if now == self._last_instant:
+            self._same_instant += 1
+            if self._same_instant > self.livelock_limit:
+                self._cur = core.current
+                self.report("livelock", f"task '{core.current.name}' ran "
+                            f"{self.livelock_limit} times without virtual time advancing (a "
+                            f"busy loop with no delay or cost?)", severity="failure")
+                return None
+        else:
+            self._last_instant = now
+            self._same_instant = 0
+        return core.current
 
     def _check_rr(self, core: Core) -> None:
         """Ensure a tick event on ``core`` while an equal-priority task waits for it."""
-        if core.tick_ev is not None and core.tick_ev[2] is not None:
-            return
         cur = core.current
         dq = self.ready[cur.prio]
-        if len(dq) < 2:
+        if len(dq) < 2 or cur.is_idle:
+            return
+        if core.tick_ev is not None and core.tick_ev[2] is not None:
             return
         cid = core.id
         for t in dq:
@@ -709,12 +780,13 @@ class Kernel:
             self._misuse(f"{what}: blocking call with the scheduler suspended (vTaskSuspendAll)")
         return t
 
-    def block(self, reason: str, obj: Any, ticks: int) -> Any:
+    def block(self, reason: str, obj: Any, ticks: int, checked: bool = False) -> Any:
         """Block the running task on ``obj`` for up to ``ticks`` ticks (portMAX_DELAY: forever).
 
-        Returns what the waker passed to :meth:`wake`, or ``None`` on timeout.
+        Returns what the waker passed to :meth:`wake`, or ``None`` on timeout. ``checked``:
+        the caller already ran ``_check_may_block``.
         """
-        t = self._check_may_block(reason)
+        t = self._cur if checked else self._check_may_block(reason)
         core = self.cores[t.core]
         self._undispatch(core)
         self._remove_ready(t)
@@ -1027,7 +1099,7 @@ class Kernel:
         """A complete Serial line, recorded with its virtual timestamp."""
         self.log.append(line)
         self.log_times.append(self.now_ns)
-        self._hash = (self._hash * 1000003 ^ zlib.crc32(line.encode())) & 0xFFFFFFFFFFFFFFFF
+        self._hash = hash((self._hash, zlib.crc32(line.encode())))
         if self._mon:
             for m in self._mon:
                 m.event(self.now_ns, self.actor, "serial", {"line": line})
@@ -1059,7 +1131,7 @@ class Kernel:
 
     def event_hash(self) -> str:
         """A hash over the run's switches, Serial lines and non-nominal answers (determinism)."""
-        return f"{self._hash:016x}-{self.n_choices:x}"
+        return f"{self._hash & 0xFFFFFFFFFFFFFFFF:016x}-{self.n_choices:x}"
 
     # ------------------------------------------------------------------ restart
 
@@ -1170,31 +1242,16 @@ class Kernel:
         pop = heapq.heappop
         while not self._stop:
             if c0.runnable or c1.runnable:
-                if c0.runnable and c1.runnable:
-                    core = c1 if self.choose("order", 2) else c0
-                else:
-                    core = c0 if c0.runnable else c1
-                core.runnable = False
-                t = core.current
-                now = self.now_ns
-                if now == self._last_instant:
-                    self._same_instant += 1
-                    if self._same_instant > self.livelock_limit:
-                        self._cur = t
-                        self.report("livelock", f"task '{t.name}' ran {self.livelock_limit} "
-                                    f"times without virtual time advancing (a busy loop with "
-                                    f"no delay or cost?)", severity="failure")
-                        self._cur = None
-                        return True
-                else:
-                    self._last_instant = now
-                    self._same_instant = 0
+                t = self._pick_runnable()
+                if t is None:
+                    return True
                 self._cur = t
                 t.glet.switch(t)
                 self._cur = None
                 if self._restart_pending:
                     self._restart_pending = False
                     self._do_restart()
+                    c0, c1 = self.cores
                 continue
             if self._main_started:
                 if self._n_alive <= 0:
@@ -1217,6 +1274,7 @@ class Kernel:
             if self._restart_pending:
                 self._restart_pending = False
                 self._do_restart()
+                c0, c1 = self.cores
         return True
 
     def _report_deadlock(self) -> None:
@@ -1228,7 +1286,8 @@ class Kernel:
                 waits.append(f"'{t.name}' is suspended")
             else:
                 obj = t.wait_obj
-                what = getattr(obj, "describe", lambda: repr(obj))() if obj is not None else "?"
+                what = "?" if obj is None else (
+                    obj.describe() if hasattr(obj, "describe") else repr(obj))
                 waits.append(f"'{t.name}' waits forever ({t.wait_reason}) on {what}")
         self.report("deadlock", "every task is blocked for ever: " + "; ".join(waits),
                     severity="failure", task=None, core=None,

@@ -94,17 +94,15 @@ class Semaphore(KObject):
         self.holder: Task | None = None
         self.recursion = 0
         self.takers = WaitList()
-
-    @property
-    def is_mutex(self) -> bool:
-        return self.kind in ("mutex", "recursive_mutex")
+        self.is_mutex = kind in ("mutex", "recursive_mutex")
 
     def _unwait(self, t: Task) -> None:
         self.takers.remove(t)
 
     def _after_timeout(self, t: Task) -> None:
         """vTaskPriorityDisinheritAfterTimeout: lower the holder to what the waiters still need."""
-        self._api("timeout", False, self.count)
+        if self.k._mon:
+            self._api("timeout", False, self.count)
         h = self.holder
         if self.is_mutex and h is not None and len(h.held) == 1:
             need = max([w.prio for w in self.takers.tasks] + [h.base_prio])
@@ -117,7 +115,8 @@ class Semaphore(KObject):
     def take(self, ticks: int, recursive: bool = False) -> bool:
         k = self.k
         k.sched_point()
-        self._alive("xSemaphoreTake")
+        if self.deleted:
+            self._alive("xSemaphoreTake")
         if self.is_mutex and k._isr_core is not None:
             k._misuse(f"xSemaphoreTake on {self.describe()} from an ISR (mutexes are not "
                       f"ISR-safe)")
@@ -127,7 +126,8 @@ class Semaphore(KObject):
                 k._misuse(f"xSemaphoreTakeRecursive on non-recursive {self.describe()}")
             if self.holder is me:
                 self.recursion += 1
-                self._api("take", True, self.recursion)
+                if self.k._mon:
+                    self._api("take", True, self.recursion)
                 return True
         elif self.kind == "recursive_mutex":
             k._misuse(f"xSemaphoreTake on recursive {self.describe()}: use "
@@ -139,7 +139,8 @@ class Semaphore(KObject):
                 return True
             left = remaining(k, ticks, deadline)
             if left == 0:
-                self._api("take", False, self.count)
+                if self.k._mon:
+                    self._api("take", False, self.count)
                 return False
             if deadline is None:
                 deadline = k.now_ns // 1_000_000 + ticks
@@ -150,7 +151,7 @@ class Semaphore(KObject):
             if self.is_mutex and self.holder is not None and self.holder.prio < me.prio:
                 k.set_priority(self.holder, me.prio)  # priority inheritance, holder only
             self.takers.add(me)
-            k.block("take", self, left)
+            k.block("take", self, left, True)
 
     def _acquire(self, me: Task | None) -> None:
         self.count -= 1
@@ -159,14 +160,17 @@ class Semaphore(KObject):
             self.recursion = 1
             if me is not None:
                 me.held.append(self)
-        self._api("take", True, self.count)
-        self._sync(False)
+        if self.k._mon:
+            self._api("take", True, self.count)
+        if self.k._mon:
+            self._sync(False)
 
     def give(self, recursive: bool = False, from_isr: bool = False) -> bool:
         k = self.k
         if not from_isr:
             k.sched_point()
-        self._alive("xSemaphoreGive")
+        if self.deleted:
+            self._alive("xSemaphoreGive")
         me = k.actor
         if self.is_mutex:
             if k._isr_core is not None:
@@ -181,18 +185,22 @@ class Semaphore(KObject):
                           f"on {self.describe()}")
             self.recursion -= 1
             if self.recursion > 0:
-                self._api("give", True, self.recursion)
+                if self.k._mon:
+                    self._api("give", True, self.recursion)
                 return True
             self.holder = None
             me.held.remove(self)
             if me.prio != me.base_prio and not me.held:
                 k.set_priority(me, me.base_prio)  # disinherit when it holds no mutex
         elif self.count >= self.max_count:
-            self._api("give", False, self.count)
+            if self.k._mon:
+                self._api("give", False, self.count)
             return False
-        self._sync(True)
+        if self.k._mon:
+            self._sync(True)
         self.count += 1
-        self._api("give", True, self.count)
+        if self.k._mon:
+            self._api("give", True, self.count)
         w = self.takers.pop()
         if w is not None:
             k.wake(w, True, self)  # it retries the take when it runs, as in FreeRTOS
@@ -201,7 +209,8 @@ class Semaphore(KObject):
         return True
 
     def delete(self) -> None:
-        self._alive("vSemaphoreDelete")
+        if self.deleted:
+            self._alive("vSemaphoreDelete")
         if self.takers:
             self.k._misuse(f"vSemaphoreDelete on {self.describe()} with tasks waiting on it")
         if self.is_mutex and self.holder is not None:
@@ -252,19 +261,22 @@ class Queue(KObject):
         self.receivers.remove(t) or self.senders.remove(t)
 
     def _after_timeout(self, t: Task) -> None:
-        self._api("timeout", False, len(self.items))
+        if self.k._mon:
+            self._api("timeout", False, len(self.items))
 
     def send(self, item: Any, ticks: int, front: bool = False, from_isr: bool = False) -> bool:
         k = self.k
         if not from_isr:
             k.sched_point()
-        self._alive("xQueueSend")
+        if self.deleted:
+            self._alive("xQueueSend")
         item = copy_item(item, self.item_size, "xQueueSend", k)
         deadline = None
         while len(self.items) >= self.length:
             left = 0 if from_isr else remaining(k, ticks, deadline)
             if left == 0:
-                self._api("send", False, len(self.items))
+                if self.k._mon:
+                    self._api("send", False, len(self.items))
                 return False
             if deadline is None:
                 deadline = k.now_ns // 1_000_000 + ticks
@@ -281,8 +293,10 @@ class Queue(KObject):
             self.items.insert(0, item)
         else:
             self.items.append(item)
-        self._sync(True)
-        self._api("send", True, len(self.items))
+        if self.k._mon:
+            self._sync(True)
+        if self.k._mon:
+            self._api("send", True, len(self.items))
         w = self.receivers.pop()
         if w is not None:
             self.k.wake(w, True, self)
@@ -291,7 +305,8 @@ class Queue(KObject):
         k = self.k
         if not from_isr:
             k.sched_point()
-        self._alive("xQueueOverwrite")
+        if self.deleted:
+            self._alive("xQueueOverwrite")
         if self.length != 1:
             k._misuse(f"xQueueOverwrite on {self.describe()} of length {self.length} (only "
                       f"length-1 queues)")
@@ -299,7 +314,8 @@ class Queue(KObject):
         lost = len(self.items)
         self.items.clear()
         if lost:
-            self._api("overwrite", True, lost)
+            if self.k._mon:
+                self._api("overwrite", True, lost)
         self._put(item, False)
         if not from_isr:
             k._maybe_yield()
@@ -309,12 +325,14 @@ class Queue(KObject):
         k = self.k
         if not from_isr:
             k.sched_point()
-        self._alive("xQueueReceive")
+        if self.deleted:
+            self._alive("xQueueReceive")
         deadline = None
         while not self.items:
             left = 0 if from_isr else remaining(k, ticks, deadline)
             if left == 0:
-                self._api("peek" if peek else "receive", False, 0)
+                if self.k._mon:
+                    self._api("peek" if peek else "receive", False, 0)
                 return False, None
             if deadline is None:
                 deadline = k.now_ns // 1_000_000 + ticks
@@ -323,15 +341,19 @@ class Queue(KObject):
             k.block("receive", self, left)
         if peek:
             item = self.items[0]
-            self._api("peek", True, len(self.items))
-            self._sync(False)
+            if self.k._mon:
+                self._api("peek", True, len(self.items))
+            if self.k._mon:
+                self._sync(False)
             w = self.receivers.pop()  # a peek leaves the item: let the next receiver try
             if w is not None:
                 k.wake(w, True, self)
             return True, copy_item(item, 0, "xQueuePeek", k)
         item = self.items.pop(0)
-        self._api("receive", True, len(self.items))
-        self._sync(False)
+        if self.k._mon:
+            self._api("receive", True, len(self.items))
+        if self.k._mon:
+            self._sync(False)
         w = self.senders.pop()
         if w is not None:
             k.wake(w, True, self)
@@ -340,7 +362,8 @@ class Queue(KObject):
         return True, item
 
     def delete(self) -> None:
-        self._alive("vQueueDelete")
+        if self.deleted:
+            self._alive("vQueueDelete")
         if self.receivers or self.senders:
             self.k._misuse(f"vQueueDelete on {self.describe()} with tasks waiting on it")
         self.deleted = True
@@ -361,7 +384,8 @@ class EventGroup(KObject):
         self.waiters = [w for w in self.waiters if w[0] is not t]
 
     def _after_timeout(self, t: Task) -> None:
-        self._api("evt_wait", False, self.bits)
+        if self.k._mon:
+            self._api("evt_wait", False, self.bits)
 
     @staticmethod
     def _met(bits: int, want: int, wait_all: bool) -> bool:
@@ -371,10 +395,13 @@ class EventGroup(KObject):
         k = self.k
         if not from_isr:
             k.sched_point()
-        self._alive("xEventGroupSetBits")
+        if self.deleted:
+            self._alive("xEventGroupSetBits")
         self.bits |= bits & self.BITS
-        self._sync(True)
-        self._api("evt_set", True, self.bits)
+        if self.k._mon:
+            self._sync(True)
+        if self.k._mon:
+            self._api("evt_set", True, self.bits)
         clear = 0
         keep = []
         woken = []
@@ -397,38 +424,47 @@ class EventGroup(KObject):
 
     def clear(self, bits: int) -> int:
         self.k.sched_point()
-        self._alive("xEventGroupClearBits")
+        if self.deleted:
+            self._alive("xEventGroupClearBits")
         before = self.bits
         self.bits &= ~bits
-        self._api("evt_clear", True, self.bits)
+        if self.k._mon:
+            self._api("evt_clear", True, self.bits)
         return before
 
     def wait(self, want: int, clear_exit: bool, wait_all: bool, ticks: int) -> int:
         k = self.k
         k.sched_point()
-        self._alive("xEventGroupWaitBits")
+        if self.deleted:
+            self._alive("xEventGroupWaitBits")
         if self._met(self.bits, want, wait_all):
             value = self.bits
             if clear_exit:
                 self.bits &= ~want
-            self._api("evt_wait", True, value)
-            self._sync(False)
+            if self.k._mon:
+                self._api("evt_wait", True, value)
+            if self.k._mon:
+                self._sync(False)
             return value
         if ticks == 0:
-            self._api("evt_wait", False, self.bits)
+            if self.k._mon:
+                self._api("evt_wait", False, self.bits)
             return self.bits
         me = k._check_may_block("xEventGroupWaitBits")
         self.waiters.append((me, want, wait_all, clear_exit))
         got = k.block("event", self, ticks)
         if got:
-            self._api("evt_wait", True, got[1])
-            self._sync(False)
+            if self.k._mon:
+                self._api("evt_wait", True, got[1])
+            if self.k._mon:
+                self._sync(False)
             return got[1]
         return self.bits
 
     def sync(self, set_bits: int, want: int, ticks: int) -> int:
         """xEventGroupSync: set ``set_bits`` then wait for all of ``want``, clearing them."""
-        self._alive("xEventGroupSync")
+        if self.deleted:
+            self._alive("xEventGroupSync")
         original = self.bits
         self.set(set_bits)
         if ((original | set_bits) & want) == want:
@@ -437,7 +473,8 @@ class EventGroup(KObject):
         return self.wait(want, True, True, ticks)
 
     def delete(self) -> None:
-        self._alive("vEventGroupDelete")
+        if self.deleted:
+            self._alive("vEventGroupDelete")
         for t, *_ in self.waiters:
             self.k.wake(t, ("bits", 0), self)  # FreeRTOS unblocks waiters with 0
         self.waiters = []

@@ -1,0 +1,50 @@
+"""``bugbot-emu run``: the main job. Runs the emulated robot on a scenario, or the kernel demo."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+import time
+
+from emu.cli import CliError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run the emulated robot (default scenario) or the kernel demo")
+    p.add_argument("--demo", action="store_true", help="run the small built-in kernel demo")
+    p.add_argument("--duration-ms", type=float, default=None,
+                   help="virtual time to run (default: the scenario's duration; demo 2000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    p.set_defaults(func=run_command)
+
+
+def run_command(args: argparse.Namespace) -> int:
+    if args.duration_ms is not None and args.duration_ms <= 0:
+        raise CliError(f"--duration-ms must be positive, not {args.duration_ms}")
+    if args.demo or importlib.util.find_spec("emu.assembly") is None:
+        return run_demo(args)
+    from emu.assembly import run_robot_command
+    return run_robot_command(args)
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    from emu import Kernel
+    from emu.demo import demo_app_main
+
+    duration = args.duration_ms or 2000.0
+    stats: dict = {}
+    k = Kernel(seed=args.seed)
+    t0 = time.perf_counter()
+    k.run(lambda: demo_app_main(stats), until_ms=duration)
+    wall = time.perf_counter() - t0
+    for t, line in zip(k.log_times, k.log, strict=True):
+        print(f"{t / 1e6:10.3f} ms | {line}")
+    print(f"\nkernel demo: {duration:.0f} ms virtual in {wall:.3f} s wall "
+          f"({duration / 1000 / max(wall, 1e-9):.1f}x real time)")
+    for name, s in sorted(stats.items()):
+        print(f"  {name:8s} activations {s['runs']:5d}  overruns {s['overruns']:4d}")
+    for f in k.findings:
+        print(f"  finding: {f}")
+    sys.stdout.flush()
+    return 1 if k.failed else 0
