@@ -1,0 +1,1 @@
+"""Configuration of the firmware port: RobotConfig, AppConfig, ConfigService (lib/config)."""

@@ -1,0 +1,1 @@
+"""Core shared types and math of the firmware port (lib/core)."""
