@@ -865,9 +865,27 @@ class Kernel:
         if t.forever:
             self._n_active += 1
             t.forever = False
-        if self._mon and obj is not None:
-            for m in self._mon:
-                m.wake(self.now_ns, self.actor, obj, t)
+        if self._mon:
+            if obj is not None:
+                for m in self._mon:
+                    m.wake(self.now_ns, self.actor, obj, t)
+            self._make_ready(t)
+            return
+        aff = t.affinity
+        if aff is not None:
+            # fast path: a pinned task whose core idles and may switch takes it at once
+            core = self.cores[aff]
+            idle = core.current
+            me = self._cur
+            if idle.is_idle and not (core.crit or core.sched_suspended or core.in_isr) and (
+                    me is None or me.core != aff or self._isr_core is not None):
+                t.state = READY
+                self.ready[t.prio].append(t)
+                self._mask |= 1 << t.prio
+                idle.state = READY
+                idle.core = None
+                self._dispatch(core, t)
+                return
         self._make_ready(t)
 
     # ------------------------------------------------------------------ costs

@@ -1,0 +1,82 @@
+"""Benchmark of the world alone: wall time per emulated second (`python -m bench.world_bench`).
+
+Plays a scenario's drive pattern open-loop (world.playback) and samples the world the way the
+device models will: IMU truth at 200 Hz, ToF frames at 15 Hz, camera frames at 5 Hz with tag
+detection. Prints figures only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+
+from world import World, default_scenario, load_scenario
+from world.drive import mix
+from world.scenario import Scenario
+from world.tag_detect import make_detector
+
+IMU_NS = 5_000_000  # 200 Hz
+TOF_NS = 66_666_667  # 15 Hz
+CAMERA_NS = 200_000_000  # 5 Hz
+
+
+def run(scenario: Scenario, seconds: float, tof: bool, camera: bool,
+        duties: Callable[[int], tuple[float, float, float, float] | None] | None = None) -> float:
+    """Wall seconds per emulated second for one configuration."""
+    from world.playback import duty_schedule
+
+    world = World(scenario)
+    detector = make_detector() if camera else None
+    end = round(seconds * 1e9)
+    events = duty_schedule(scenario) if duties is None else []
+    next_tof, next_cam, i = 0, 0, 0
+    start = time.perf_counter()
+    for t in range(0, end + 1, IMU_NS):
+        world.advance_to(t)
+        if duties is not None:
+            d = duties(t)
+            if d is not None:
+                world.set_motor_duties(d)
+        while i < len(events) and events[i][0] <= t:
+            world.set_motor_duties(events[i][1])
+            i += 1
+        world.imu_truth()
+        if tof and t >= next_tof:
+            world.tof_truth()
+            next_tof += TOF_NS
+        if detector is not None and t >= next_cam:
+            detector.detect(world.camera_frame())
+            next_cam += CAMERA_NS
+    return (time.perf_counter() - start) / seconds
+
+
+def _pushing(t: int) -> tuple[float, float, float, float] | None:
+    """Drive diagonally into a corner and keep pushing (worst case: pymunk contact steps)."""
+    return mix(0.8, -0.5, 0.2) if t == 0 else None
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Print wall ms per emulated second for the three configurations (and the contact case)."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--scenario", help="scenario TOML (default: the built-in one)")
+    parser.add_argument("--seconds", type=float, help="emulated seconds (default: duration)")
+    args = parser.parse_args(argv)
+    scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
+    seconds = args.seconds or scenario.duration_ms / 1000
+    rows = [
+        ("physics alone (IMU truth at 200 Hz)", dict(tof=False, camera=False)),
+        ("physics + 15 Hz ToF", dict(tof=True, camera=False)),
+        ("physics + ToF + 5 Hz camera + tag detection", dict(tof=True, camera=True)),
+        ("physics, pushing into a corner (all contact)", dict(tof=False, camera=False,
+                                                              duties=_pushing)),
+    ]
+    print(f"scenario {scenario.name!r}, {seconds:g} emulated s, "
+          f"physics step {scenario.physics.step_ms:g} ms")
+    for label, kwargs in rows:
+        per_s = run(scenario, seconds, **kwargs)  # type: ignore[arg-type]
+        print(f"  {label:46s} {per_s * 1e3:7.2f} ms per emulated s  ({1 / per_s:6.0f}x real time)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,626 @@
+"""Scenario files (TOML): arena, obstacles, tags, pose, drive and sensors, timeline, faults.
+
+`parse_scenario(text, name)` and `load_scenario(path)` validate against the field tables below and
+return frozen dataclasses; `default_scenario()` reads the built-in world/default_scenario.toml.
+Every validation error is a `ScenarioError` naming the key, the value and the line in the file.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path as FsPath
+from typing import Any, ClassVar
+
+from world.toml_lines import Path, key_lines, line_of
+
+NS_PER_MS = 1_000_000
+TAG_IDS = range(30)  # tag16h5 has 30 codes
+
+# DriveDir of DriveDefs.hpp (svc-motion-odom.md §2.1, protocol-ws.md): name -> value
+DRIVE_DIRS: dict[str, int] = {
+    "stop": 0, "fwd": 1, "back": 2, "strafel": 3, "strafer": 4, "turnl": 5, "turnr": 6,
+}
+FAULT_DEVICES = ("bus", "bmi270", "vl53l5cx", "pca9685")
+FAULT_KINDS = ("addr_nack", "data_nack", "timeout", "sda_stuck", "corrupt", "power_loss")
+COMMANDS = ("vector", "control", "text")
+
+
+class ScenarioError(ValueError):
+    """A scenario file is malformed; the message names key, value and line."""
+
+    def __init__(self, message: str, key: str | None = None, value: Any = None,
+                 line: int | None = None, source: str = "") -> None:
+        super().__init__(message)
+        self.key, self.value, self.line, self.source = key, value, line, source
+
+
+# ---------------------------------------------------------------- dataclasses (read by all layers)
+
+@dataclass(frozen=True)
+class TagOverride:
+    """Change (or remove) one tag of the arena layout."""
+
+    id: int
+    x_mm: float | None = None
+    y_mm: float | None = None
+    face_deg: float | None = None
+    z_mm: float | None = None
+    size_mm: float | None = None
+    enabled: bool = True
+
+
+@dataclass(frozen=True)
+class TagSpec:
+    """An extra tag: centre position, face direction (outward normal), optional size/height."""
+
+    id: int
+    x_mm: float
+    y_mm: float
+    face_deg: float
+    z_mm: float | None = None
+    size_mm: float | None = None
+
+
+@dataclass(frozen=True)
+class ArenaSpec:
+    """Arena rectangle (0..width along x, 0..height along y) and its wall tags.
+
+    `tag_size_mm` is the printed tag including its white border (arena.cfg's 50 mm); the black
+    square a detector measures is 6/8 of it (37.5 mm, the size the firmware assumes).
+    """
+
+    width_mm: float = 555.0
+    height_mm: float = 355.0
+    wall_height_mm: float = 300.0
+    layout: str = "firmware"
+    tag_size_mm: float = 50.0
+    tag_z_mm: float = 45.0
+    tags: tuple[TagOverride, ...] = ()
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """A static box (width along its own x, depth along its y, turned by yaw) or cylinder."""
+
+    kind: str
+    x_mm: float
+    y_mm: float
+    height_mm: float = 100.0
+    width_mm: float = 0.0
+    depth_mm: float = 0.0
+    yaw_deg: float = 0.0
+    radius_mm: float = 0.0
+    shade: int = 140
+
+
+@dataclass(frozen=True)
+class PoseSpec:
+    """Initial robot pose in the arena frame (x forward at yaw 0, y left, yaw CCW)."""
+
+    x_mm: float
+    y_mm: float
+    yaw_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class DriveSpec:
+    """Drive plant (world-robot.md): speeds at full command and the imperfections."""
+
+    linear_speed_mm_s: float = 500.0
+    yaw_rate_rad_s: float = 3.0
+    variation: bool = True  # master switch for gains, coupling and vibration
+    gain_min: float = 0.7
+    gain_max: float = 1.3
+    coupling: float = 0.25
+    vibration: float = 0.06
+    lag: float = 0.4  # first-order lag coefficient per control step; 1.0 = no lag
+    control_step_ms: float = 20.0
+    seed: int | None = None  # None: the scenario seed
+    gains: tuple[float, float, float, float] | None = None  # fixed BR, FR, BL, FL gains
+    cross_terms: tuple[float, float, float, float] | None = None  # fixed L>R, T>R, R>L, R>T
+
+
+@dataclass(frozen=True)
+class PhysicsSpec:
+    """Fixed physics step and contact friction."""
+
+    step_ms: float = 1.0
+    wall_friction: float = 0.3
+
+    @property
+    def step_ns(self) -> int:
+        """Step length in integer nanoseconds."""
+        return round(self.step_ms * NS_PER_MS)
+
+
+@dataclass(frozen=True)
+class ToFSpec:
+    """VL53L5CX mount and range model (dev-vl53l5cx.md §10, §12)."""
+
+    x_mm: float = 40.0
+    y_mm: float = 0.0
+    z_mm: float = 50.0
+    yaw_deg: float = 0.0
+    pitch_deg: float = 0.0
+    fov_deg: float = 45.0
+    max_range_mm: float = 1900.0
+    corner_max_range_mm: float = 1600.0
+    min_range_mm: float = 20.0
+    noise: bool = True
+    sigma_near_mm: float = 6.0
+    sigma_rel: float = 0.025
+    dropout: float = 0.1
+    flip_lr: bool = False
+    flip_ud: bool = False
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """Camera mount, optics and rendering (svc-vision.md §3, §5.1)."""
+
+    x_mm: float = 55.0
+    y_mm: float = 0.0
+    z_mm: float = 45.0
+    pitch_deg: float = 0.0
+    fov_h_deg: float = 66.0
+    gain: float = 1.0
+    brightness_noise: float = 0.0  # standard deviation in grey levels
+    motion_blur: bool = False
+    exposure_ms: float = 10.0
+    supersample: int = 3
+    background_shade: int = 60
+    floor_shade: int = 95
+    wall_shade: int = 170
+    tag_white: int = 235
+    tag_black: int = 25
+
+
+@dataclass(frozen=True)
+class VectorCommand:
+    """Host motion vector (long forward +, lat right +, rot CCW +)."""
+
+    long: float = 0.0
+    lat: float = 0.0
+    rot: float = 0.0
+    kind: ClassVar[str] = "vector"
+
+
+@dataclass(frozen=True)
+class ControlCommand:
+    """Host discrete drive command (DriveDir value, speed)."""
+
+    dir: int
+    speed: float = 0.0
+    kind: ClassVar[str] = "control"
+
+
+@dataclass(frozen=True)
+class TextCommand:
+    """Host WebSocket text message."""
+
+    text: str
+    kind: ClassVar[str] = "text"
+
+
+Command = VectorCommand | ControlCommand | TextCommand
+
+
+@dataclass(frozen=True)
+class TimelineEntry:
+    """A host command at a virtual time."""
+
+    t_ms: float
+    command: Command
+
+    @property
+    def t_ns(self) -> int:
+        """Time in integer nanoseconds."""
+        return round(self.t_ms * NS_PER_MS)
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """A device or bus fault to inject at a virtual time."""
+
+    t_ms: float
+    device: str
+    kind: str
+    duration_ms: float | None = None
+    count: int | None = None
+    probability: float | None = None
+    nth: int | None = None
+
+    @property
+    def t_ns(self) -> int:
+        """Time in integer nanoseconds."""
+        return round(self.t_ms * NS_PER_MS)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete, validated scenario."""
+
+    name: str
+    seed: int = 1
+    duration_ms: float = 15000.0
+    arena: ArenaSpec = field(default_factory=ArenaSpec)
+    robot: PoseSpec = field(default_factory=lambda: PoseSpec(277.5, 177.5))
+    drive: DriveSpec = field(default_factory=DriveSpec)
+    physics: PhysicsSpec = field(default_factory=PhysicsSpec)
+    tof: ToFSpec = field(default_factory=ToFSpec)
+    camera: CameraSpec = field(default_factory=CameraSpec)
+    obstacles: tuple[ObstacleSpec, ...] = ()
+    tags: tuple[TagSpec, ...] = ()
+    timeline: tuple[TimelineEntry, ...] = ()
+    faults: tuple[FaultSpec, ...] = ()
+    source: str = ""
+
+    @property
+    def duration_ns(self) -> int:
+        """Duration in integer nanoseconds."""
+        return round(self.duration_ms * NS_PER_MS)
+
+
+# ---------------------------------------------------------------- field tables
+
+_REQUIRED = object()
+
+
+@dataclass(frozen=True)
+class Field:
+    """One key of a table: kind ('float', 'int', 'bool', 'str', 'floats4'), default, limits."""
+
+    name: str
+    kind: str
+    default: Any = _REQUIRED
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+    choices: tuple[str, ...] = ()
+
+
+def _f(name: str, default: Any = _REQUIRED, **limits: Any) -> Field:
+    """A float field."""
+    return Field(name, "float", default, **limits)
+
+
+def _i(name: str, default: Any = _REQUIRED, **limits: Any) -> Field:
+    """An int field."""
+    return Field(name, "int", default, **limits)
+
+
+def _b(name: str, default: bool) -> Field:
+    """A bool field."""
+    return Field(name, "bool", default)
+
+
+TOP_FIELDS = (
+    Field("name", "str", None), _i("seed", 1, ge=0), _f("duration_ms", 15000.0, gt=0),
+)
+TOP_TABLES = ("arena", "robot", "drive", "physics", "tof", "camera")
+TOP_ARRAYS = ("obstacles", "tags", "timeline", "faults")
+
+ARENA_FIELDS = (
+    _f("width_mm", 555.0, gt=0), _f("height_mm", 355.0, gt=0), _f("wall_height_mm", 300.0, gt=0),
+    Field("layout", "str", "firmware", choices=("firmware", "none")),
+    _f("tag_size_mm", 50.0, gt=0), _f("tag_z_mm", 45.0, gt=0),
+)
+TAG_OVERRIDE_FIELDS = (
+    _i("id", ge=0, le=29), _f("x_mm", None), _f("y_mm", None), _f("face_deg", None),
+    _f("z_mm", None, gt=0), _f("size_mm", None, gt=0), _b("enabled", True),
+)
+TAG_FIELDS = (
+    _i("id", ge=0, le=29), _f("x_mm"), _f("y_mm"), _f("face_deg"),
+    _f("z_mm", None, gt=0), _f("size_mm", None, gt=0),
+)
+OBSTACLE_FIELDS = (
+    Field("kind", "str", choices=("box", "cylinder")), _f("x_mm"), _f("y_mm"),
+    _f("height_mm", 100.0, gt=0), _f("width_mm", None, gt=0), _f("depth_mm", None, gt=0),
+    _f("yaw_deg", 0.0), _f("radius_mm", None, gt=0), _i("shade", 140, ge=0, le=255),
+)
+OBSTACLE_KIND_KEYS = {"box": ("width_mm", "depth_mm"), "cylinder": ("radius_mm",)}
+ROBOT_FIELDS = (_f("x_mm", None), _f("y_mm", None), _f("yaw_deg", 0.0))
+DRIVE_FIELDS = (
+    _f("linear_speed_mm_s", 500.0, ge=0), _f("yaw_rate_rad_s", 3.0, ge=0),
+    _b("variation", True), _f("gain_min", 0.7, gt=0), _f("gain_max", 1.3, gt=0),
+    _f("coupling", 0.25, ge=0, le=1), _f("vibration", 0.06, ge=0),
+    _f("lag", 0.4, gt=0, le=1), _f("control_step_ms", 20.0, gt=0),
+    _i("seed", None, ge=0), Field("gains", "floats4", None, gt=0),
+    Field("cross_terms", "floats4", None, ge=-1, le=1),
+)
+PHYSICS_FIELDS = (_f("step_ms", 1.0, gt=0, le=20), _f("wall_friction", 0.3, ge=0))
+TOF_FIELDS = (
+    _f("x_mm", 40.0), _f("y_mm", 0.0), _f("z_mm", 50.0, gt=0), _f("yaw_deg", 0.0),
+    _f("pitch_deg", 0.0, gt=-90, lt=90), _f("fov_deg", 45.0, gt=0, lt=90),
+    _f("max_range_mm", 1900.0, gt=0), _f("corner_max_range_mm", 1600.0, gt=0),
+    _f("min_range_mm", 20.0, ge=0), _b("noise", True), _f("sigma_near_mm", 6.0, ge=0),
+    _f("sigma_rel", 0.025, ge=0), _f("dropout", 0.1, ge=0, le=1),
+    _b("flip_lr", False), _b("flip_ud", False),
+)
+CAMERA_FIELDS = (
+    _f("x_mm", 55.0), _f("y_mm", 0.0), _f("z_mm", 45.0, gt=0),
+    _f("pitch_deg", 0.0, gt=-60, lt=60), _f("fov_h_deg", 66.0, gt=0, lt=170),
+    _f("gain", 1.0, gt=0), _f("brightness_noise", 0.0, ge=0), _b("motion_blur", False),
+    _f("exposure_ms", 10.0, ge=0), _i("supersample", 3, ge=1, le=8),
+    _i("background_shade", 60, ge=0, le=255), _i("floor_shade", 95, ge=0, le=255),
+    _i("wall_shade", 170, ge=0, le=255), _i("tag_white", 235, ge=0, le=255),
+    _i("tag_black", 25, ge=0, le=255),
+)
+TIMELINE_FIELDS = (
+    _f("t_ms", ge=0), Field("cmd", "str", choices=COMMANDS),
+    _f("long", 0.0, ge=-1, le=1), _f("lat", 0.0, ge=-1, le=1), _f("rot", 0.0, ge=-1, le=1),
+    Field("dir", "dir", None), _f("speed", None, ge=-1, le=1), Field("text", "str", None),
+)
+COMMAND_KEYS = {"vector": ("long", "lat", "rot"), "control": ("dir", "speed"), "text": ("text",)}
+FAULT_FIELDS = (
+    _f("t_ms", ge=0), Field("device", "str", choices=FAULT_DEVICES),
+    Field("kind", "str", choices=FAULT_KINDS), _f("duration_ms", None, ge=0),
+    _i("count", None, ge=1), _f("probability", None, ge=0, le=1), _i("nth", None, ge=1),
+)
+
+
+# ---------------------------------------------------------------- reader
+
+def _dotted(path: Path) -> str:
+    """('timeline', 2, 'speed') -> 'timeline[2].speed'."""
+    out = ""
+    for part in path:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else part)
+    return out
+
+
+class _Reader:
+    """Validates raw tomllib data against field tables, reporting lines from the text."""
+
+    def __init__(self, text: str, source: str) -> None:
+        self.lines = key_lines(text)
+        self.source = source
+
+    def fail(self, path: Path, value: Any, problem: str) -> None:
+        """Raise a ScenarioError for `path`."""
+        line = line_of(self.lines, path)
+        where = f"{self.source}:{line if line is not None else '?'}"
+        shown = "<missing>" if value is _REQUIRED else repr(value)
+        raise ScenarioError(f"{where}: {_dotted(path)} = {shown}: {problem}",
+                            key=_dotted(path), value=None if value is _REQUIRED else value,
+                            line=line, source=self.source)
+
+    def table(self, raw: Any, path: Path, fields: tuple[Field, ...],
+              extra: tuple[str, ...] = ()) -> dict[str, Any]:
+        """Validate one table; unknown keys are errors; returns name -> value (defaults filled)."""
+        if not isinstance(raw, dict):
+            self.fail(path, raw, "must be a table")
+        known = tuple(f.name for f in fields) + extra
+        for key, value in raw.items():
+            if key not in known:
+                self.fail(path + (key,), value, f"unknown key (known: {', '.join(known)})")
+        return {f.name: self.value(raw, path, f) for f in fields}
+
+    def array(self, raw: Any, path: Path) -> list[Any]:
+        """An array of tables."""
+        if not isinstance(raw, list):
+            self.fail(path, raw, "must be an array of tables ([[...]])")
+        return raw
+
+    def value(self, raw: dict[str, Any], path: Path, f: Field) -> Any:
+        """Validate one value (or supply its default)."""
+        key_path = path + (f.name,)
+        if f.name not in raw:
+            if f.default is _REQUIRED:
+                self.fail(key_path, _REQUIRED, "required key missing")
+            return f.default
+        v = raw[f.name]
+        if f.kind == "floats4":
+            if not (isinstance(v, list) and len(v) == 4 and all(_is_number(x) for x in v)):
+                self.fail(key_path, v, "must be an array of 4 numbers")
+            for x in v:
+                self._limits(key_path, v, float(x), f)
+            return tuple(float(x) for x in v)
+        if f.kind == "dir":
+            return self._dir(key_path, v)
+        if f.kind == "bool":
+            if not isinstance(v, bool):
+                self.fail(key_path, v, "must be true or false")
+            return v
+        if f.kind == "str":
+            if not isinstance(v, str):
+                self.fail(key_path, v, "must be a string")
+            if f.choices and v not in f.choices:
+                self.fail(key_path, v, f"must be one of {', '.join(f.choices)}")
+            return v
+        if f.kind == "int":
+            if isinstance(v, bool) or not isinstance(v, int):
+                self.fail(key_path, v, "must be an integer")
+            self._limits(key_path, v, v, f)
+            return v
+        if not _is_number(v) or not math.isfinite(v):
+            self.fail(key_path, v, "must be a finite number")
+        self._limits(key_path, v, float(v), f)
+        return float(v)
+
+    def _limits(self, path: Path, shown: Any, x: float, f: Field) -> None:
+        """Check the numeric limits of a field."""
+        for bound, ok, text in ((f.ge, lambda b: x >= b, ">="), (f.gt, lambda b: x > b, ">"),
+                                (f.le, lambda b: x <= b, "<="), (f.lt, lambda b: x < b, "<")):
+            if bound is not None and not ok(bound):
+                self.fail(path, shown, f"must be {text} {bound:g}")
+
+    def _dir(self, path: Path, v: Any) -> int:
+        """A DriveDir name (case-insensitive) or a number 0..255 (the wire's u8)."""
+        if isinstance(v, str):
+            if v.lower() not in DRIVE_DIRS:
+                self.fail(path, v, f"must be a number 0..255 or one of {', '.join(DIR_NAMES)}")
+            return DRIVE_DIRS[v.lower()]
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 255:
+            self.fail(path, v, f"must be a number 0..255 or one of {', '.join(DIR_NAMES)}")
+        return v
+
+
+DIR_NAMES = ("Stop", "Fwd", "Back", "StrafeL", "StrafeR", "TurnL", "TurnR")
+
+
+def _is_number(v: Any) -> bool:
+    """An int or float but not a bool."""
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+# ---------------------------------------------------------------- building
+
+def parse_scenario(text: str, name: str = "scenario", source: str | None = None) -> Scenario:
+    """Parse and validate scenario TOML text; `name` is used when the file sets none."""
+    source = source or name
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        m = re.search(r"line (\d+)", str(exc))
+        line = int(m.group(1)) if m else None
+        shown = text.splitlines()[line - 1].strip() if line and line <= len(text.splitlines()) \
+            else None
+        raise ScenarioError(f"{source}:{line or '?'}: TOML syntax error: {exc} in {shown!r}",
+                            value=shown, line=line, source=source) from None
+    r = _Reader(text, source)
+    top = r.table(raw, (), TOP_FIELDS, TOP_TABLES + TOP_ARRAYS)
+    arena = _arena(r, raw.get("arena", {}))
+    scenario = Scenario(
+        name=top["name"] or name,
+        seed=top["seed"],
+        duration_ms=top["duration_ms"],
+        arena=arena,
+        robot=_robot(r, raw.get("robot", {}), arena),
+        drive=_drive(r, raw.get("drive", {})),
+        physics=_physics(r, raw.get("physics", {})),
+        tof=ToFSpec(**r.table(raw.get("tof", {}), ("tof",), TOF_FIELDS)),
+        camera=CameraSpec(**r.table(raw.get("camera", {}), ("camera",), CAMERA_FIELDS)),
+        obstacles=tuple(_obstacle(r, o, ("obstacles", i))
+                        for i, o in enumerate(r.array(raw.get("obstacles", []), ("obstacles",)))),
+        tags=tuple(TagSpec(**r.table(t, ("tags", i), TAG_FIELDS))
+                   for i, t in enumerate(r.array(raw.get("tags", []), ("tags",)))),
+        timeline=_timeline(r, raw.get("timeline", []), top["duration_ms"]),
+        faults=_faults(r, raw.get("faults", []), top["duration_ms"]),
+        source=source,
+    )
+    return scenario
+
+
+def _arena(r: _Reader, raw: Any) -> ArenaSpec:
+    """The [arena] table with its [[arena.tags]] overrides."""
+    values = r.table(raw, ("arena",), ARENA_FIELDS, ("tags",))
+    overrides = tuple(TagOverride(**r.table(t, ("arena", "tags", i), TAG_OVERRIDE_FIELDS))
+                      for i, t in enumerate(r.array(raw.get("tags", []), ("arena", "tags"))))
+    return ArenaSpec(**values, tags=overrides)
+
+
+def _robot(r: _Reader, raw: Any, arena: ArenaSpec) -> PoseSpec:
+    """The [robot] initial pose (default: arena centre), which must lie inside the arena."""
+    v = r.table(raw, ("robot",), ROBOT_FIELDS)
+    x = arena.width_mm / 2 if v["x_mm"] is None else v["x_mm"]
+    y = arena.height_mm / 2 if v["y_mm"] is None else v["y_mm"]
+    margin = 60.0  # half the chassis
+    if not margin <= x <= arena.width_mm - margin:
+        r.fail(("robot", "x_mm"), x, f"robot must fit inside the arena: "
+               f"{margin:g} <= x_mm <= {arena.width_mm - margin:g}")
+    if not margin <= y <= arena.height_mm - margin:
+        r.fail(("robot", "y_mm"), y, f"robot must fit inside the arena: "
+               f"{margin:g} <= y_mm <= {arena.height_mm - margin:g}")
+    return PoseSpec(x, y, v["yaw_deg"])
+
+
+def _drive(r: _Reader, raw: Any) -> DriveSpec:
+    """The [drive] table; gain_min must not exceed gain_max."""
+    v = r.table(raw, ("drive",), DRIVE_FIELDS)
+    if v["gain_min"] > v["gain_max"]:
+        r.fail(("drive", "gain_min"), v["gain_min"], f"must be <= gain_max ({v['gain_max']:g})")
+    return DriveSpec(**v)
+
+
+def _physics(r: _Reader, raw: Any) -> PhysicsSpec:
+    """The [physics] table; the step must be a whole number of nanoseconds."""
+    v = r.table(raw, ("physics",), PHYSICS_FIELDS)
+    spec = PhysicsSpec(**v)
+    if abs(spec.step_ns - spec.step_ms * NS_PER_MS) > 1e-6:
+        r.fail(("physics", "step_ms"), spec.step_ms, "must be a whole number of nanoseconds")
+    return spec
+
+
+def _obstacle(r: _Reader, raw: Any, path: Path) -> ObstacleSpec:
+    """One [[obstacles]] entry with the keys its kind needs (and no others)."""
+    v = r.table(raw, path, OBSTACLE_FIELDS)
+    needed = OBSTACLE_KIND_KEYS[v["kind"]]
+    for kind, keys in OBSTACLE_KIND_KEYS.items():
+        for key in keys:
+            if key in needed and v[key] is None:
+                r.fail(path + (key,), _REQUIRED, f"required for kind '{v['kind']}'")
+            if kind != v["kind"] and key not in needed and key in raw:
+                r.fail(path + (key,), raw[key], f"not used by kind '{v['kind']}'")
+    if v["kind"] == "cylinder" and "yaw_deg" in raw:
+        r.fail(path + ("yaw_deg",), raw["yaw_deg"], "not used by kind 'cylinder'")
+    return ObstacleSpec(**{k: (0.0 if val is None else val) for k, val in v.items()})
+
+
+def _timeline(r: _Reader, raw: Any, duration_ms: float) -> tuple[TimelineEntry, ...]:
+    """The [[timeline]] entries: non-decreasing times within the duration, keys per command."""
+    entries: list[TimelineEntry] = []
+    last = 0.0
+    for i, item in enumerate(r.array(raw, ("timeline",))):
+        path: Path = ("timeline", i)
+        v = r.table(item, path, TIMELINE_FIELDS)
+        _check_time(r, path, v["t_ms"], last, duration_ms)
+        last = v["t_ms"]
+        cmd = v["cmd"]
+        for other, keys in COMMAND_KEYS.items():
+            for key in keys:
+                if other != cmd and key not in COMMAND_KEYS[cmd] and key in item:
+                    r.fail(path + (key,), item[key], f"not used by cmd '{cmd}'")
+        command: Command
+        if cmd == "vector":
+            command = VectorCommand(v["long"], v["lat"], v["rot"])
+        elif cmd == "control":
+            if v["dir"] is None:
+                r.fail(path + ("dir",), _REQUIRED, "required for cmd 'control'")
+            if v["speed"] is None and v["dir"] != 0:
+                r.fail(path + ("speed",), _REQUIRED, "required for cmd 'control' (except Stop)")
+            command = ControlCommand(v["dir"], v["speed"] or 0.0)
+        else:
+            if v["text"] is None:
+                r.fail(path + ("text",), _REQUIRED, "required for cmd 'text'")
+            command = TextCommand(v["text"])
+        entries.append(TimelineEntry(v["t_ms"], command))
+    return tuple(entries)
+
+
+def _faults(r: _Reader, raw: Any, duration_ms: float) -> tuple[FaultSpec, ...]:
+    """The [[faults]] entries: non-decreasing times within the duration."""
+    faults: list[FaultSpec] = []
+    last = 0.0
+    for i, item in enumerate(r.array(raw, ("faults",))):
+        path: Path = ("faults", i)
+        v = r.table(item, path, FAULT_FIELDS)
+        _check_time(r, path, v["t_ms"], last, duration_ms)
+        last = v["t_ms"]
+        faults.append(FaultSpec(**v))
+    return tuple(faults)
+
+
+def _check_time(r: _Reader, path: Path, t_ms: float, last: float, duration_ms: float) -> None:
+    """Times must not decrease and must lie within the scenario's duration."""
+    if t_ms < last:
+        r.fail(path + ("t_ms",), t_ms, f"must not be earlier than the previous entry ({last:g})")
+    if t_ms > duration_ms:
+        r.fail(path + ("t_ms",), t_ms, f"must be <= duration_ms ({duration_ms:g})")
+
+
+def load_scenario(path: str | FsPath) -> Scenario:
+    """Read and validate a scenario file."""
+    p = FsPath(path)
+    return parse_scenario(p.read_text(encoding="utf-8"), name=p.stem, source=str(p))
+
+
+def default_scenario() -> Scenario:
+    """The built-in scenario: the firmware arena with its tags and a short drive pattern."""
+    text = resources.files("world").joinpath("default_scenario.toml").read_text(encoding="utf-8")
+    return parse_scenario(text, name="default", source="default_scenario.toml")
