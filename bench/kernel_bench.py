@@ -42,7 +42,7 @@ def emu_handoffs(n: int, monitors: tuple = ()) -> float:
         xTaskCreatePinnedToCore(pong, "pong", 2048, None, 5, None, 1)
         vTaskDelete(None)
 
-    k = Kernel(monitors=monitors)
+    k = Kernel(monitors=monitors, livelock_limit=1 << 40)  # zero-cost hand-offs at one instant
     t0 = time.perf_counter()
     k.run(app_main)
     dt = time.perf_counter() - t0

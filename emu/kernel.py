@@ -788,8 +788,12 @@ class Kernel:
         """
         t = self._cur if checked else self._check_may_block(reason)
         core = self.cores[t.core]
-        self._undispatch(core)
-        self._remove_ready(t)
+        core.runnable = False  # a task running Python code has no cost segment in flight
+        t.core = None
+        dq = self.ready[t.prio]
+        dq.remove(t)
+        if not dq:
+            self._mask &= ~(1 << t.prio)
         t.state = BLOCKED
         t.wait_obj = obj
         t.wait_reason = reason

@@ -137,7 +137,8 @@ class Semaphore(KObject):
             if self.count > 0:
                 self._acquire(me)
                 return True
-            left = remaining(k, ticks, deadline)
+            left = ticks if ticks >= portMAX_DELAY or deadline is None else remaining(
+                k, ticks, deadline)
             if left == 0:
                 if self.k._mon:
                     self._api("take", False, self.count)
@@ -171,8 +172,8 @@ class Semaphore(KObject):
             k.sched_point()
         if self.deleted:
             self._alive("xSemaphoreGive")
-        me = k.actor
         if self.is_mutex:
+            me = k.actor
             if k._isr_core is not None:
                 k._misuse(f"xSemaphoreGive on {self.describe()} from an ISR (mutexes are not "
                           f"ISR-safe)")
