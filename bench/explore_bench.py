@@ -1,0 +1,71 @@
+"""Exploration benchmark: schedules per second on the lost-update program, and PCT's hit rate.
+
+``python bench/explore_bench.py [--runs N]`` prints:
+
+* schedules explored per second (one core) for the zoo's lost-update program, with detectors
+  off (kernel findings and the check only) and with the default detector set;
+* the probability that one PCT run (depth 2) exposes the lost update, measured over N runs,
+  against PCT's guaranteed lower bound ``1 / (n (k L)^(d-1))`` (:func:`emu.strategies.pct_bound`),
+  and the same for Random for comparison.
+
+Goal: at least 1,000 schedules per second on one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from emu.detectors import default_detectors  # noqa: E402
+from emu.explore import RunSpec, make_strategy  # noqa: E402
+from emu.strategies import DEFAULT_MAX_DELAY_US, Perturb, pct_bound  # noqa: E402
+from tests.races.zoo import lost_update  # noqa: E402
+
+
+def rate(spec: RunSpec, strategy: str, runs: int, k_points: int) -> tuple[float, float]:
+    """(schedules per second, fraction of runs that failed) for ``runs`` schedules."""
+    params = {"seed": 0, "depth": 2, "k": k_points, "max_delay_us": DEFAULT_MAX_DELAY_US}
+    fails = 0
+    t0 = time.perf_counter()
+    for r in range(1, runs + 1):
+        _, f = spec.run(make_strategy(strategy, r, **params))
+        fails += f is not None
+    dt = time.perf_counter() - t0
+    return runs / dt, fails / runs
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=3000)
+    args = ap.parse_args(argv)
+    m = lost_update
+    bare = RunSpec(m.buggy, m.UNTIL_MS, check=m.check)
+    k0, f0 = bare.run(Perturb(()))
+    assert f0 is None, "the nominal schedule must pass"
+    k_points = k0.n_choices
+    n_tasks = sum(1 for t in k0.tasks if not t.is_idle)
+    print(f"lost-update program: {n_tasks} tasks, k = {k_points} choice points, "
+          f"{m.UNTIL_MS} ms virtual per run")
+    # with every detector on, not stopping at the (immediate) race, so each run is complete
+    full = RunSpec(m.buggy, m.UNTIL_MS, check=m.check, detectors=default_detectors(stop="never"))
+    for label, spec in (("detectors off", bare), ("all detectors", full)):
+        for strat in ("pct", "random"):
+            sps, _ = rate(spec, strat, min(args.runs, 2000), k_points)
+            print(f"  {label:18s} {strat:6s}: {sps:7.0f} schedules/s")
+    print("probability of exposing the lost update in one run (check, detectors off):")
+    bound = pct_bound(n_tasks, k_points, 2, DEFAULT_MAX_DELAY_US)
+    for strat in ("pct", "random"):
+        _, p = rate(bare, strat, args.runs, k_points)
+        extra = f"   PCT bound {bound:.5f}  (measured / bound = {p / bound:.0f}x)" \
+            if strat == "pct" else ""
+        print(f"  {strat:6s}: {p:.4f} ({args.runs} runs){extra}")
+    print("(the race detector finds this bug in the nominal run: probability 1)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

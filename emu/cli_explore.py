@@ -1,0 +1,161 @@
+"""The ``explore`` and ``replay`` subcommands: find, minimize and repeat a failing schedule."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+import time
+from typing import Any
+
+from emu.detectors import DETECTORS, Accept, default_detectors
+from emu.strategies import DEFAULT_MAX_DELAY_US
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``explore`` and ``replay`` subcommands."""
+    p = subparsers.add_parser("explore", help="run many schedules of a program, minimize a failure",
+                              description=__doc__)
+    p.add_argument("program", help="path/to/file.py[:app_main] or package.module:function")
+    p.add_argument("--runs", type=int, default=1000, help="schedules to run (default 1000)")
+    p.add_argument("--strategy", choices=("pct", "random"), default="pct")
+    p.add_argument("--depth", type=int, default=2, help="PCT depth (default 2)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--until-ms", type=float, default=1000.0, help="virtual time per run")
+    p.add_argument("--max-delay-us", type=int, default=DEFAULT_MAX_DELAY_US)
+    p.add_argument("--check", help="module:function called on the finished kernel (False or "
+                   "AssertionError = failure)")
+    p.add_argument("--no", action="append", default=[], metavar="DETECTOR",
+                   choices=list(DETECTORS), help="turn a detector off (repeatable)")
+    p.add_argument("--no-detectors", action="store_true", help="kernel findings and check only")
+    p.add_argument("--accept", action="append", default=[], metavar="KIND[@SITE]",
+                   help="accept a known finding (glob patterns; repeatable)")
+    p.add_argument("--fail-on", choices=("warning", "error", "failure"), default="error")
+    p.add_argument("--jobs", "-j", type=int, default=1, help="processes (default 1)")
+    p.add_argument("--out", "-o", default="replay.json", help="replay file to write on failure")
+    p.add_argument("--no-minimize", action="store_true")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_explore)
+
+    r = subparsers.add_parser("replay", help="replay a saved schedule and check it reproduces")
+    r.add_argument("file", help="a replay file written by explore or a race test")
+    r.add_argument("--program", help="override the program spec saved in the file")
+    r.add_argument("--trace", metavar="PATH",
+                   help="also write a trace of the run (needs emu.trace): .json Chrome, .vcd, "
+                   ".pftrace Perfetto, else the recorder's own .bbtrace stream")
+    r.set_defaults(func=cmd_replay)
+
+
+class Progress:
+    """A one-line progress bar on stderr: runs done, rate, elapsed."""
+
+    def __init__(self, enabled: bool = True, width: int = 30) -> None:
+        self.enabled = enabled and sys.stderr is not None
+        self.width = width
+        self.t0 = time.perf_counter()
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        frac = done / total if total else 1.0
+        fill = int(frac * self.width)
+        dt = time.perf_counter() - self.t0
+        rate = done / dt if dt > 0 else 0.0
+        sys.stderr.write(f"\r[{'#' * fill}{'.' * (self.width - fill)}] {done}/{total} runs "
+                         f"{rate:,.0f}/s {dt:.1f}s ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def cmd_explore(args: argparse.Namespace) -> int:
+    from emu.cli import CliError
+    from emu.explore import explore, load_callable
+    from emu.program import ProgramError, load_program
+    try:
+        app_main = load_program(args.program)
+        check = load_callable(args.check) if args.check else None
+    except ProgramError as e:
+        raise CliError(str(e)) from e
+    accept = [Accept.parse(a) for a in args.accept]
+    dets = None if args.no_detectors else default_detectors(disable=args.no, accept=accept)
+    bar = Progress(not args.quiet)
+    try:
+        res = explore(app_main, runs=args.runs, strategy=args.strategy, depth=args.depth,
+                      seed=args.seed, until_ms=args.until_ms, check=check, detectors=dets,
+                      accept=accept, fail_on=args.fail_on, max_delay_us=args.max_delay_us,
+                      minimize_failure=not args.no_minimize, jobs=args.jobs,
+                      program=args.program, progress=bar)
+    finally:
+        bar.close()
+    print(res)
+    for w in res.warnings[:10]:
+        print(f"warning: {w}")
+    if not res.failed:
+        return 0
+    assert res.replay is not None
+    path = res.replay.save(args.out)
+    print(f"replay: bugbot-emu replay {path}")
+    return 1
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from emu.cli import CliError
+    from emu.explore import Replay
+    from emu.program import ProgramError
+    try:
+        rep = Replay.load(args.file)
+    except (OSError, ValueError, KeyError) as e:
+        raise CliError(f"cannot read replay {args.file}: {e}") from e
+    if args.program:
+        rep.program = args.program
+    monitors: list[Any] = []
+    recorder = None
+    if args.trace:
+        recorder = _trace_recorder(args.trace)
+        monitors.append(recorder)
+    try:
+        run = rep.run(monitors=monitors)
+    except ProgramError as e:
+        raise CliError(str(e)) from e
+    print(f"program: {rep.program}  seed: {rep.seed}  until: {rep.until_ms} ms  "
+          f"choices: {len(rep.log)}")
+    print(run)
+    if recorder is not None:
+        _write_trace(recorder, args.trace)
+        print(f"trace: {args.trace}")
+    return 0 if run.reproduced else 3
+
+
+#: Trace file suffixes written by an exporter of emu.trace (module, function); others are the
+#: recorder's own stream.
+TRACE_EXPORTERS = {
+    ".json": ("emu.trace.chrome_json", "export_chrome_json"),
+    ".vcd": ("emu.trace.vcd_export", "export_vcd"),
+    ".pftrace": ("emu.trace.perfetto_export", "export_perfetto"),
+    ".perfetto-trace": ("emu.trace.perfetto_export", "export_perfetto"),
+}
+
+
+def _trace_recorder(path: str) -> Any:
+    """A recorder from emu.trace (built separately; imported only when a trace is asked for)."""
+    from emu.cli import CliError
+    try:
+        rec = importlib.import_module("emu.trace.recorder")
+    except ModuleNotFoundError as e:
+        raise CliError("--trace needs emu.trace, which this tree does not have") from e
+    stream = None if os.path.splitext(path)[1] in TRACE_EXPORTERS else path
+    return rec.Recorder(stream, meta={"source": "replay"})
+
+
+def _write_trace(recorder: Any, path: str) -> None:
+    """Close the recording; export it when the suffix names a format."""
+    trace = recorder.close()
+    exporter = TRACE_EXPORTERS.get(os.path.splitext(path)[1])
+    if exporter is not None:
+        mod, fn = exporter
+        getattr(importlib.import_module(mod), fn)(trace, path)

@@ -1,0 +1,527 @@
+"""Schedule exploration: run a program under many schedules, minimize a failure, replay it.
+
+::
+
+    from emu.explore import explore
+    res = explore(app_main, runs=2000, strategy="pct", depth=2, until_ms=50, check=counter_ok)
+    if res.failed:
+        print(res.finding)            # what went wrong, with tasks and call sites
+        res.replay.save("lost.json")  # a versioned JSON file; Replay.load(...).run() repeats it
+
+Run 0 is the nominal schedule; run *r* uses ``PCT(seed, r)`` (or ``Random``, or your factory).
+A run fails on a finding of severity ``fail_on`` or worse (kernel crashes and misuse always),
+or when ``check(kernel)`` returns False or raises AssertionError. The failing schedule is then
+minimized by delta debugging over its non-nominal answers, and each kept hold is shortened.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from typing import Any
+
+from emu.choice import Strategy
+from emu.detectors import Accept, DetectorSet, accepted, default_detectors, from_config, rank
+from emu.errors import Finding
+from emu.kernel import Kernel
+from emu.strategies import DEFAULT_MAX_DELAY_US, PCT, Perturb, Random
+from emu.strategies import Replay as ReplayStrategy
+
+__all__ = [
+    "REPLAY_FORMAT", "REPLAY_VERSION", "ExploreResult", "Replay", "ReplayRun", "RunSpec",
+    "explore", "minimize", "program_spec",
+]
+
+REPLAY_FORMAT = "bugbot-replay"
+REPLAY_VERSION = 1
+
+Check = Callable[[Kernel], Any]
+
+
+# ---------------------------------------------------------------------- one run
+
+
+@dataclass
+class RunSpec:
+    """Everything about a run except its schedule: program, horizon, detectors, pass criteria."""
+
+    app_main: Callable[[], Any]
+    until_ms: float | None = 1000.0
+    seed: int = 0
+    detectors: DetectorSet | None = None
+    check: Check | None = None
+    fail_on: str = "error"
+    accept: tuple[Accept, ...] = ()
+    max_delay_us: int = DEFAULT_MAX_DELAY_US
+
+    def run(self, strategy: Strategy,
+            monitors: Iterable[Any] = ()) -> tuple[Kernel, Finding | None]:
+        """Run once under ``strategy``; the kernel and the failure it shows (or None)."""
+        mons = [self.detectors] if self.detectors is not None else []
+        mons.extend(monitors)
+        k = Kernel(seed=self.seed, strategy=strategy, monitors=mons)
+        k.run(self.app_main, until_ms=self.until_ms)
+        return k, self.verdict(k)
+
+    def verdict(self, k: Kernel) -> Finding | None:
+        """The first finding at ``fail_on`` severity or worse not accepted, else a failed check."""
+        floor = rank(self.fail_on)
+        for f in k.findings:
+            if (rank(f.severity) >= floor or f.severity == "failure") and \
+                    not accepted(f, self.accept):
+                return f
+        if self.check is None:
+            return None
+        try:
+            ok = self.check(k)
+        except AssertionError as e:
+            return Finding("check", f"{_name(self.check)}() failed: {e}" if str(e) else
+                           f"{_name(self.check)}() failed", time_ns=k.now_ns,
+                           severity="failure")
+        if ok is False:
+            return Finding("check", f"{_name(self.check)}() returned False",
+                           time_ns=k.now_ns, severity="failure")
+        return None
+
+
+def _name(fn: Any) -> str:
+    return getattr(fn, "__qualname__", None) or repr(fn)
+
+
+def same_failure(a: Finding, b: Finding | None) -> bool:
+    """Whether ``b`` is the failure ``a`` (same kind and, where it has them, the same sites)."""
+    if b is None or b.kind != a.kind:
+        return False
+    return not a.sites or set(a.sites) == set(b.sites)
+
+
+# ---------------------------------------------------------------------- replay files
+
+
+def program_spec(fn: Any) -> str | None:
+    """A ``module:function`` (or ``file.py:function``) spec naming ``fn``, if it has one."""
+    mod = getattr(fn, "__module__", None)
+    qn = getattr(fn, "__qualname__", "")
+    if not mod or not qn or "<" in qn or "." in qn:
+        return None
+    if mod == "__main__" or mod.startswith("_bugbot_prog_"):
+        try:
+            return f"{os.path.abspath(inspect.getsourcefile(fn) or '')}:{qn}"
+        except TypeError:
+            return None
+    return f"{mod}:{qn}"
+
+
+def _import_root(fn: Any) -> str | None:
+    """The sys.path entry from which ``fn``'s module imports (for a fresh process)."""
+    mod = sys.modules.get(getattr(fn, "__module__", "") or "")
+    path = getattr(mod, "__file__", None)
+    if not path:
+        return None
+    root = os.path.dirname(os.path.abspath(path))
+    name = mod.__name__
+    if os.path.basename(path) == "__init__.py":
+        root = os.path.dirname(root)
+    for _ in range(name.count(".")):
+        root = os.path.dirname(root)
+    return root
+
+
+def load_callable(spec: str, root: str | None = None) -> Callable[..., Any]:
+    """Load ``module:function`` or ``path.py:function`` (adding ``root`` to sys.path if needed)."""
+    from emu.program import load_program
+    if root and root not in sys.path:
+        sys.path.insert(0, root)
+    importlib.invalidate_caches()
+    return load_program(spec)
+
+
+@dataclass
+class ReplayRun:
+    """A replayed run: its kernel, the failure it showed, and whether that is the saved one."""
+
+    kernel: Kernel
+    finding: Finding | None
+    reproduced: bool
+    same_hash: bool
+    divergence: str | None
+
+    def __str__(self) -> str:
+        what = str(self.finding) if self.finding else "no failure"
+        verdict = "reproduced exactly" if self.reproduced and self.same_hash else (
+            "reproduced (different event hash)" if self.reproduced else "NOT reproduced")
+        extra = f"; diverged: {self.divergence}" if self.divergence else ""
+        return f"{what}\n{verdict} (hash {self.kernel.event_hash()}){extra}"
+
+
+@dataclass
+class Replay:
+    """A saved schedule: program, settings and the non-nominal answers, with what it showed."""
+
+    log: list[tuple[int, str, int]]
+    program: str | None = None
+    root: str | None = None
+    seed: int = 0
+    until_ms: float | None = 1000.0
+    max_delay_us: int = DEFAULT_MAX_DELAY_US
+    detectors: dict[str, Any] | None = None
+    fail_on: str = "error"
+    accept: list[dict[str, str]] = field(default_factory=list)
+    check: str | None = None
+    finding: dict[str, Any] | None = None
+    event_hash: str | None = None
+    runs: int | None = None
+    strategy: str | None = None
+
+    # ---------------------------------------------------------------- files
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "format": REPLAY_FORMAT, "version": REPLAY_VERSION, "program": self.program,
+            "root": self.root, "seed": self.seed, "until_ms": self.until_ms,
+            "max_delay_us": self.max_delay_us, "detectors": self.detectors,
+            "fail_on": self.fail_on, "accept": self.accept, "check": self.check,
+            "finding": self.finding, "event_hash": self.event_hash, "runs": self.runs,
+            "strategy": self.strategy, "log": [list(e) for e in self.log],
+        }
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> Replay:
+        if d.get("format") != REPLAY_FORMAT:
+            raise ValueError("not a bugbot replay file (format field missing or different)")
+        v = d.get("version")
+        if not isinstance(v, int) or v > REPLAY_VERSION:
+            raise ValueError(f"replay file version {v!r}; this emulator reads up to "
+                             f"{REPLAY_VERSION}")
+        return cls(log=[(int(i), str(kd), int(a)) for i, kd, a in d["log"]],
+                   program=d.get("program"), root=d.get("root"), seed=d.get("seed", 0),
+                   until_ms=d.get("until_ms"), max_delay_us=d.get("max_delay_us",
+                                                                  DEFAULT_MAX_DELAY_US),
+                   detectors=d.get("detectors"), fail_on=d.get("fail_on", "error"),
+                   accept=list(d.get("accept", [])), check=d.get("check"),
+                   finding=d.get("finding"), event_hash=d.get("event_hash"),
+                   runs=d.get("runs"), strategy=d.get("strategy"))
+
+    def save(self, path: str | os.PathLike[str]) -> str:
+        """Write the replay as JSON; returns the path."""
+        p = os.fspath(path)
+        d = os.path.dirname(p)
+        if d:
+            os.makedirs(d, exist_ok=True)
+        with open(p, "w") as f:
+            json.dump(self.to_json(), f, indent=1)
+            f.write("\n")
+        return p
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Replay:
+        with open(os.fspath(path)) as f:
+            return cls.from_json(json.load(f))
+
+    # ---------------------------------------------------------------- running
+
+    @property
+    def expected(self) -> Finding | None:
+        """The saved failure as a Finding (kind, message, sites, tasks)."""
+        if self.finding is None:
+            return None
+        d = self.finding
+        return Finding(d["kind"], d.get("message", ""), time_ns=d.get("time_ns", 0),
+                       task=d.get("task"), tasks=tuple(d.get("tasks", ())),
+                       sites=tuple(d.get("sites", ())), severity=d.get("severity", "error"))
+
+    def spec(self, app_main: Callable[[], Any] | None = None,
+             check: Check | None = None) -> RunSpec:
+        """The :class:`RunSpec` this replay runs (loading the program and check if not given)."""
+        if app_main is None:
+            if not self.program:
+                raise ValueError("this replay names no program: pass app_main")
+            app_main = load_callable(self.program, self.root)
+        if check is None and self.check:
+            check = load_callable(self.check, self.root)
+        dets = from_config(self.detectors) if self.detectors is not None else None
+        return RunSpec(app_main, self.until_ms, self.seed, dets, check, self.fail_on,
+                       tuple(Accept(**a) for a in self.accept), self.max_delay_us)
+
+    def run(self, app_main: Callable[[], Any] | None = None, *, check: Check | None = None,
+            monitors: Iterable[Any] = ()) -> ReplayRun:
+        """Run the saved schedule (extra ``monitors``, e.g. a trace recorder, may watch it)."""
+        spec = self.spec(app_main, check)
+        strat = ReplayStrategy(self.log, max_delay_us=self.max_delay_us)
+        k, f = spec.run(strat, monitors)
+        try:
+            strat.verify()
+        except Exception:  # noqa: BLE001 - divergence is reported, not raised
+            pass
+        exp = self.expected
+        reproduced = (same_failure(exp, f) if exp is not None else f is None) and \
+            strat.diverged is None
+        return ReplayRun(k, f, reproduced, k.event_hash() == self.event_hash, strat.diverged)
+
+
+def _finding_json(f: Finding) -> dict[str, Any]:
+    return {"kind": f.kind, "message": f.message, "time_ns": f.time_ns, "task": f.task,
+            "core": f.core, "tasks": list(f.tasks), "sites": list(f.sites),
+            "severity": f.severity}
+
+
+# ---------------------------------------------------------------------- minimization
+
+
+def minimize(spec: RunSpec, log: Sequence[Sequence[Any]], target: Finding, *,
+             max_runs: int = 2000) -> tuple[list[tuple[int, int]], int]:
+    """Delta-debug ``log`` to a 1-minimal plan still showing ``target``; shorten each hold.
+
+    Returns the plan ``[(index, answer), ...]`` and the number of runs spent.
+    """
+    budget = [max_runs]
+
+    def fails(plan: Sequence[tuple[int, int]]) -> bool:
+        if budget[0] <= 0:
+            return False
+        budget[0] -= 1
+        _, f = spec.run(Perturb(plan, max_delay_us=spec.max_delay_us))
+        return same_failure(target, f)
+
+    items = [(int(e[0]), int(e[-1])) for e in log]
+    if not fails([]):
+        items = _ddmin(items, fails)
+    else:
+        items = []
+    # shorten each answer: the smallest that still fails (binary search; each step validated)
+    for j in range(len(items)):
+        i, a = items[j]
+        lo, hi = 1, a
+        while lo < hi and budget[0] > 0:
+            mid = (lo + hi) // 2
+            trial = items[:j] + [(i, mid)] + items[j + 1:]
+            if fails(trial):
+                hi = mid
+                items = trial
+            else:
+                lo = mid + 1
+    return items, max_runs - budget[0]
+
+
+def _ddmin(items: list[tuple[int, int]], fails: Callable[[list], bool]) -> list[tuple[int, int]]:
+    """Zeller's ddmin: a 1-minimal sublist of ``items`` for which ``fails`` holds."""
+    n = 2
+    while len(items) >= 2:
+        size = max(1, len(items) // n)
+        chunks = [items[i:i + size] for i in range(0, len(items), size)]
+        for c in chunks:
+            if fails(c):
+                items, n = c, 2
+                break
+        else:
+            for j in range(len(chunks)):
+                rest = [x for i, c in enumerate(chunks) if i != j for x in c]
+                if fails(rest):
+                    items, n = rest, max(n - 1, 2)
+                    break
+            else:
+                if n >= len(items):
+                    break
+                n = min(len(items), 2 * n)
+    return items
+
+
+# ---------------------------------------------------------------------- exploration
+
+
+@dataclass
+class ExploreResult:
+    """What exploration found: ``failed``, the ``finding``, ``runs`` run, the ``replay``."""
+
+    failed: bool
+    finding: Finding | None
+    runs: int
+    replay: Replay | None
+    kernel: Kernel | None = None
+    original_choices: int = 0
+    minimize_runs: int = 0
+    elapsed_s: float = 0.0
+    choice_points: int = 0
+    warnings: list[Finding] = field(default_factory=list)
+
+    @property
+    def runs_per_s(self) -> float:
+        return self.runs / self.elapsed_s if self.elapsed_s > 0 else float("inf")
+
+    @property
+    def plan(self) -> list[tuple[int, str, int]]:
+        """The minimized schedule's non-nominal answers ``(index, kind, answer)``."""
+        return list(self.replay.log) if self.replay else []
+
+    def __str__(self) -> str:
+        if not self.failed:
+            return f"explore: no failure in {self.runs} runs ({self.runs_per_s:.0f} runs/s)"
+        assert self.replay is not None
+        plan = ", ".join(f"#{i} {kd}={a}" for i, kd, a in self.replay.log) or "nominal"
+        return (f"explore: FAILED after {self.runs} runs\n{self.finding}\nminimal schedule "
+                f"({len(self.replay.log)} of {self.original_choices} answers): {plan}")
+
+
+def make_strategy(strategy: str | Callable[[int], Strategy], run: int, *, seed: int,
+                  depth: int, k: int, max_delay_us: int) -> Strategy:
+    """The strategy of run number ``run`` (run 0 is always the nominal schedule)."""
+    if run == 0:
+        return Perturb((), max_delay_us=max_delay_us)
+    s = seed * 1_000_003 + run
+    if callable(strategy):
+        return strategy(run)
+    if strategy == "pct":
+        return PCT(s, depth, k=k, max_delay_us=max_delay_us)
+    if strategy == "random":
+        return Random(s, max_delay_us=max_delay_us)
+    raise ValueError(f"unknown strategy {strategy!r}: 'pct', 'random' or a factory run -> "
+                     f"Strategy")
+
+
+def explore(app_main: Callable[[], Any], *, runs: int = 1000,
+            strategy: str | Callable[[int], Strategy] = "pct", depth: int = 2, seed: int = 0,
+            until_ms: float | None = 1000.0, check: Check | None = None,
+            detectors: DetectorSet | str | None = "default", accept: Iterable[Accept] = (),
+            fail_on: str = "error", max_delay_us: int = DEFAULT_MAX_DELAY_US,
+            minimize_failure: bool = True, jobs: int = 1, program: str | None = None,
+            progress: Callable[[int, int], None] | None = None,
+            kernel_seed: int | None = None) -> ExploreResult:
+    """Run up to ``runs`` schedules of ``app_main``; stop at the first failure and minimize it.
+
+    ``detectors``: "default" (:func:`emu.detectors.default_detectors`), a DetectorSet, or None
+    (kernel findings and ``check`` only: fastest). ``accept`` drops known findings;
+    ``fail_on`` is the lowest failing severity ("warning", "error", "failure"). ``jobs > 1``
+    runs schedules in that many processes (same result as one). ``program`` names the program
+    in the replay file when it cannot be derived from ``app_main``.
+    """
+    t0 = time.perf_counter()
+    accept = tuple(accept)
+    if detectors == "default":
+        detectors = default_detectors(accept=accept)
+    elif isinstance(detectors, str):
+        raise ValueError(f"detectors must be 'default', a DetectorSet or None, not {detectors!r}")
+    spec = RunSpec(app_main, until_ms, seed if kernel_seed is None else kernel_seed, detectors,
+                   check, fail_on, accept, max_delay_us)
+    kernel, finding = spec.run(Perturb((), max_delay_us=max_delay_us))
+    n_points = max(1, kernel.n_choices)
+    params = {"seed": seed, "depth": depth, "k": n_points, "max_delay_us": max_delay_us}
+    warnings: dict[tuple[str, tuple[str, ...]], Finding] = {}
+    fail_run = 0 if finding is not None else None
+    done = 1
+    if progress:
+        progress(done, runs)
+    if fail_run is None and runs > 1:
+        if jobs > 1:
+            fail_run, done = _explore_parallel(spec, strategy, params, runs, jobs, progress)
+        else:
+            for r in range(1, runs):
+                strat = make_strategy(strategy, r, **params)
+                kernel, finding = spec.run(strat)
+                done = r + 1
+                for f in kernel.findings:
+                    if f.severity == "warning":
+                        warnings.setdefault((f.kind, f.sites), f)
+                if progress and (done % 50 == 0 or finding is not None):
+                    progress(done, runs)
+                if finding is not None:
+                    fail_run = r
+                    break
+    if fail_run is None:
+        return ExploreResult(False, None, done, None, kernel, elapsed_s=time.perf_counter() - t0,
+                             choice_points=n_points, warnings=list(warnings.values()))
+    # re-run the failing schedule here (in the parallel case it ran elsewhere)
+    kernel, finding = spec.run(make_strategy(strategy, fail_run, **params))
+    assert finding is not None, "exploration is deterministic: the failing run must fail again"
+    original = list(kernel.choice_log)
+    n_min = 0
+    if minimize_failure and original:
+        plan, n_min = minimize(spec, original, finding)
+        k2, f2 = spec.run(Perturb(plan, max_delay_us=max_delay_us))
+        if same_failure(finding, f2):
+            kernel, finding = k2, f2
+    replay = _replay_of(spec, kernel, finding, program or program_spec(app_main), app_main,
+                        detectors, strategy, fail_run + 1)
+    return ExploreResult(True, finding, fail_run + 1, replay, kernel, len(original), n_min,
+                         time.perf_counter() - t0, n_points, list(warnings.values()))
+
+
+def _replay_of(spec: RunSpec, k: Kernel, f: Finding, program: str | None, app_main: Any,
+               detectors: DetectorSet | None, strategy: Any, runs: int) -> Replay:
+    return Replay(
+        log=[tuple(e) for e in k.choice_log], program=program,
+        root=_import_root(app_main), seed=spec.seed, until_ms=spec.until_ms,
+        max_delay_us=spec.max_delay_us,
+        detectors=detectors.config() if detectors is not None else None,
+        fail_on=spec.fail_on, accept=[a.to_json() for a in spec.accept],
+        check=program_spec(spec.check) if spec.check is not None else None,
+        finding=_finding_json(f), event_hash=k.event_hash(), runs=runs,
+        strategy=strategy if isinstance(strategy, str) else _name(strategy))
+
+
+# ---------------------------------------------------------------------- processes
+
+_JOB: tuple[RunSpec, Any, dict[str, Any]] | None = None
+
+
+def _run_chunk(a: int, b: int) -> tuple[int | None, int]:
+    """Worker: run schedules a..b-1; the first failing index (or None) and how many ran."""
+    assert _JOB is not None
+    spec, strategy, params = _JOB
+    for r in range(a, b):
+        _, f = spec.run(make_strategy(strategy, r, **params))
+        if f is not None:
+            return r, r - a + 1
+    return None, b - a
+
+
+def _explore_parallel(spec: RunSpec, strategy: Any, params: dict[str, Any], runs: int,
+                      jobs: int, progress: Callable[[int, int], None] | None
+                      ) -> tuple[int | None, int]:
+    """Schedules 1..runs-1 in ``jobs`` forked processes; the first failing index, runs done."""
+    import multiprocessing as mp
+    global _JOB
+    _JOB = (spec, strategy, params)
+    chunk = max(1, min(250, runs // (jobs * 8) or 1))
+    starts = list(range(1, runs, chunk))
+    results: dict[int, tuple[int | None, int]] = {}
+    done = 1
+    try:
+        with ProcessPoolExecutor(jobs, mp_context=mp.get_context("fork")) as ex:
+            pending: dict[Any, int] = {}
+            nxt = 0
+            first_fail = runs
+            while True:
+                while nxt < len(starts) and len(pending) < jobs * 2 and starts[nxt] < first_fail:
+                    a = starts[nxt]
+                    pending[ex.submit(_run_chunk, a, min(runs, a + chunk))] = a
+                    nxt += 1
+                if not pending:
+                    break
+                fin, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in fin:
+                    a = pending.pop(fut)
+                    results[a] = fut.result()
+                    done += results[a][1]
+                    if results[a][0] is not None:
+                        first_fail = min(first_fail, results[a][0])
+                if progress:
+                    progress(min(done, runs), runs)
+                # the earliest failure whose predecessors all finished decides
+                for a in starts:
+                    if a not in results:
+                        break
+                    r, _ = results[a]
+                    if r is not None:
+                        for fut in pending:
+                            fut.cancel()
+                        return r, r + 1
+    finally:
+        _JOB = None
+    return None, runs

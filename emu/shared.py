@@ -1,0 +1,194 @@
+"""Instrumented shared state: the data port code shares between tasks, declared so races show.
+
+Three ways to declare it, all reporting each load and store to the kernel
+(``Kernel.access``: a scheduling point, seen by the detectors with task, core, time, call site
+and the locks held)::
+
+    counter = Shared("counter", 0)          # a cell: counter.get(), counter.set(v)
+
+    class MotionService:                    # a field: port code reads like the C++
+        longitudinal = shared_field(0.0)
+        def set_command(self, x): self.longitudinal = x
+
+    pose = SharedStruct("pose", x_mm=0.0, y_mm=0.0, yaw=0.0)   # fields accessed one by one,
+    pose.x_mm = 1.0; a = pose.snapshot()                        # so a read can be torn
+
+Outside a kernel run (test setup, host code) accesses are plain and unreported. An access from
+an ISR is reported with the core's ISR pseudo-task as its actor.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Iterator
+from typing import Any, Generic, TypeVar
+
+from emu import kernel as _kernel_mod
+from emu.kernel import _short
+
+T = TypeVar("T")
+
+__all__ = ["Shared", "SharedStruct", "shared_field", "site_of"]
+
+
+_FILES: dict[Any, str] = {}  # code object -> short file name
+
+
+def _site(f: Any) -> str:
+    """``file:line`` of frame ``f`` (file names shortened once per code object)."""
+    code = f.f_code
+    name = _FILES.get(code)
+    if name is None:
+        name = _FILES[code] = _short(code.co_filename)
+    return f"{name}:{f.f_lineno}"
+
+
+def site_of(depth: int) -> str:
+    """``file:line`` of the frame ``depth`` levels above the caller (the port's call site)."""
+    return _site(sys._getframe(depth + 1))
+
+
+class Shared(Generic[T]):
+    """One instrumented shared variable: ``get()`` is a load, ``set(v)`` a store."""
+
+    __slots__ = ("name", "_value", "__weakref__")
+
+    def __init__(self, name: str, value: T) -> None:
+        self.name = name
+        self._value = value
+
+    def get(self) -> T:
+        """Load the value (a scheduling point, reported as a read at the caller's line)."""
+        k = _kernel_mod._current
+        if k is not None:
+            k.access(self, False, _site(sys._getframe(1)))
+        return self._value
+
+    def set(self, value: T) -> None:
+        """Store ``value`` (a scheduling point, reported as a write at the caller's line)."""
+        k = _kernel_mod._current
+        if k is not None:
+            k.access(self, True, _site(sys._getframe(1)))
+        self._value = value
+
+    def peek(self) -> T:
+        """The value without reporting an access (for assertions after a run)."""
+        return self._value
+
+    def poke(self, value: T) -> None:
+        """Store without reporting an access (for test setup)."""
+        self._value = value
+
+    def _load(self, site: str) -> T:
+        k = _kernel_mod._current
+        if k is not None:
+            k.access(self, False, site)
+        return self._value
+
+    def _store(self, value: T, site: str) -> None:
+        k = _kernel_mod._current
+        if k is not None:
+            k.access(self, True, site)
+        self._value = value
+
+    def __repr__(self) -> str:
+        return f"Shared({self.name!r}, {self._value!r})"
+
+
+class shared_field(Generic[T]):  # noqa: N801 - reads like a declaration, as dataclasses.field
+    """A class-level declaration making an attribute a :class:`Shared` cell per instance.
+
+    ``obj.attr`` loads and ``obj.attr = v`` stores through the instance's cell (created on first
+    use with ``default``), named ``ClassName.attr``. The class must have a ``__dict__``.
+    """
+
+    def __init__(self, default: T | None = None, *, name: str | None = None) -> None:
+        self.default = default
+        self.name = name
+        self.attr = ""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.attr = "_shared_" + name
+        if self.name is None:
+            self.name = f"{owner.__name__}.{name}"
+
+    def cell(self, obj: Any) -> Shared[T]:
+        """The instance's cell (created with the default on first use)."""
+        d = obj.__dict__
+        c = d.get(self.attr)
+        if c is None:
+            c = d[self.attr] = Shared(str(self.name), self.default)
+        return c
+
+    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
+        if obj is None:
+            return self
+        c = obj.__dict__.get(self.attr) or self.cell(obj)
+        k = _kernel_mod._current
+        if k is not None:
+            k.access(c, False, _site(sys._getframe(1)))
+        return c._value
+
+    def __set__(self, obj: Any, value: T) -> None:
+        c = obj.__dict__.get(self.attr) or self.cell(obj)
+        k = _kernel_mod._current
+        if k is not None:
+            k.access(c, True, _site(sys._getframe(1)))
+        c._value = value
+
+
+class SharedStruct:
+    """A struct of shared fields, each its own cell (``name.field``), loaded and stored one by one.
+
+    ``s.x = 1`` and ``s.x`` are single-field accesses; :meth:`snapshot` reads every field in
+    declaration order and :meth:`update` writes the given ones in order, each an access and a
+    scheduling point, exactly as C copies a struct member by member (so a reader can see a torn
+    mix of old and new fields).
+    """
+
+    __slots__ = ("_name", "_cells")
+
+    def __init__(self, name: str, **fields: Any) -> None:
+        object.__setattr__(self, "_name", name)
+        object.__setattr__(self, "_cells",
+                           {f: Shared(f"{name}.{f}", v) for f, v in fields.items()})
+
+    def __getattr__(self, field: str) -> Any:
+        try:
+            c = self._cells[field]
+        except KeyError:
+            raise AttributeError(f"struct {self._name!r} has no field {field!r}") from None
+        return c._load(site_of(1))
+
+    def __setattr__(self, field: str, value: Any) -> None:
+        try:
+            c = self._cells[field]
+        except KeyError:
+            raise AttributeError(f"struct {self._name!r} has no field {field!r}") from None
+        c._store(value, site_of(1))
+
+    def snapshot(self) -> dict[str, Any]:
+        """Read every field in order (one access each, attributed to the caller's line)."""
+        site = site_of(1)
+        return {f: c._load(site) for f, c in self._cells.items()}
+
+    def update(self, **values: Any) -> None:
+        """Write the given fields in declaration order (one access each, at the caller's line)."""
+        site = site_of(1)
+        for f, c in self._cells.items():
+            if f in values:
+                c._store(values[f], site)
+
+    def cell(self, field: str) -> Shared[Any]:
+        """The cell of one field (for detectors and assertions)."""
+        return self._cells[field]
+
+    def peek(self) -> dict[str, Any]:
+        """Every field's value without reporting accesses."""
+        return {f: c._value for f, c in self._cells.items()}
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._cells)
+
+    def __repr__(self) -> str:
+        return f"SharedStruct({self._name!r}, {self.peek()!r})"
