@@ -494,9 +494,10 @@ def _notify(k: Any, t: Any, value: int, action: int, prev_ref: Any = None) -> in
     elif action != eNoAction:
         k._misuse(f"xTaskNotify: unknown eNotifyAction {action}")
     if k._mon:
-        for m in k._mon:
-            m.api(k.now_ns, k.actor, "notify", t, bool(result), t.notify_value)
-            m.sync(k.now_ns, k.actor, ("notify", t), True)
+        for hook in k._h.api:
+            hook(k.now_ns, k.actor, "notify", t, bool(result), t.notify_value)
+        for hook in k._h.sync:
+            hook(k.now_ns, k.actor, ("notify", t), True)
     if prev_state == _WAITING and t.state == "blocked":
         k.wake(t, True, ("notify", t))
     return result
@@ -559,11 +560,11 @@ def ulTaskNotifyTake(xClearCountOnExit: int, xTicksToWait: int) -> int:
     if v:
         t.notify_value = 0 if xClearCountOnExit else v - 1
         if k._mon:
-            for m in k._mon:
-                m.sync(k.now_ns, t, ("notify", t), False)
+            for hook in k._h.sync:
+                hook(k.now_ns, t, ("notify", t), False)
     if k._mon:
-        for m in k._mon:
-            m.api(k.now_ns, t, "notify_take", t, bool(v), v)
+        for hook in k._h.api:
+            hook(k.now_ns, t, "notify_take", t, bool(v), v)
     t.notify_state = _NOT_WAITING
     return v
 
@@ -583,11 +584,11 @@ def xTaskNotifyWait(ulBitsToClearOnEntry: int, ulBitsToClearOnExit: int,
     if got:
         t.notify_value &= ~ulBitsToClearOnExit & 0xFFFFFFFF
         if k._mon:
-            for m in k._mon:
-                m.sync(k.now_ns, t, ("notify", t), False)
+            for hook in k._h.sync:
+                hook(k.now_ns, t, ("notify", t), False)
     if k._mon:
-        for m in k._mon:
-            m.api(k.now_ns, t, "notify_wait", t, got, t.notify_value)
+        for hook in k._h.api:
+            hook(k.now_ns, t, "notify_wait", t, got, t.notify_value)
     t.notify_state = _NOT_WAITING
     return pdTRUE if got else pdFALSE
 

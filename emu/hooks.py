@@ -60,3 +60,26 @@ class Monitor:
 
     def finding(self, finding: Any) -> None:
         """A finding was reported."""
+
+
+HOOKS: tuple[str, ...] = tuple(
+    n for n, v in vars(Monitor).items() if callable(v) and not n.startswith("_"))
+
+
+class HookTable:
+    """Per hook, the callables of the monitors that implement it.
+
+    Monitor's own no-ops, and any callable marked ``noop_hook = True``, are left out, so an
+    event nobody handles costs one empty loop.
+    """
+
+    def __init__(self, monitors: tuple[Any, ...]) -> None:
+        for name in HOOKS:
+            base = getattr(Monitor, name)
+            fns = []
+            for m in monitors:
+                fn = getattr(m, name, None)
+                if fn is not None and getattr(fn, "__func__", None) is not base \
+                        and not getattr(fn, "noop_hook", False):
+                    fns.append(fn)
+            setattr(self, name, tuple(fns))

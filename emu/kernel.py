@@ -23,6 +23,7 @@ from greenlet import greenlet
 
 from emu.choice import Strategy
 from emu.errors import Finding, FreeRTOSError, StopRun, TaskKilled
+from emu.hooks import HookTable
 
 NS_PER_TICK = 1_000_000
 configTICK_RATE_HZ = 1000
@@ -43,10 +44,20 @@ def current_kernel() -> Kernel:
     return _current
 
 
+def running_kernel() -> Kernel | None:
+    """The kernel whose run is in progress, or None (cheap; for instrumentation fast paths)."""
+    return _current
+
+
 def caller_site(depth: int = 2) -> str:
     """``file:line`` of the frame ``depth`` levels above the caller (for reports and lockdep)."""
     f = sys._getframe(depth)
     return f"{_short(f.f_code.co_filename)}:{f.f_lineno}"
+
+
+def short_path(path: str) -> str:
+    """A source path shortened to the repo-relative part used in reports (``services/x.py``)."""
+    return _short(path)
 
 
 def _short(path: str) -> str:
@@ -183,6 +194,7 @@ class Kernel:
         self.livelock_limit = livelock_limit
         self.boot_time_ns = int(boot_time_ms * 1e6)
         self._mon: tuple = tuple(monitors)
+        self._h = HookTable(self._mon)
         self.now_ns = 0
         self.findings: list[Finding] = []
         self.log: list[str] = []
@@ -244,6 +256,7 @@ class Kernel:
     def attach(self, monitor: Any) -> None:
         """Attach a monitor (see :mod:`emu.hooks`) to this kernel."""
         self._mon = self._mon + (monitor,)
+        self._h = HookTable(self._mon)
         if _current is self and hasattr(monitor, "on_start"):
             monitor.on_start(self)
 
@@ -329,8 +342,8 @@ class Kernel:
             self._sp_instant = self.now_ns
             self._sp_same = 0
         if self._mon:
-            for m in self._mon:
-                m.sched_point(self.now_ns, self.actor, self.n_sched_points)
+            for hook in self._h.sched_point:
+                hook(self.now_ns, self.actor, self.n_sched_points)
         s = self._strategy
         if s is None or self._isr_core is not None or self._cur is None:
             return
@@ -382,8 +395,8 @@ class Kernel:
         self._n_active += 1
         self._n_alive += 1
         if self._mon:
-            for m in self._mon:
-                m.task_create(self.now_ns, t, self.actor)
+            for hook in self._h.task_create:
+                hook(self.now_ns, t, self.actor)
         self._make_ready(t)
         self._maybe_yield()
         return t
@@ -431,8 +444,8 @@ class Kernel:
         task.state = DELETED
         self._n_alive -= 1
         if self._mon:
-            for m in self._mon:
-                m.task_delete(self.now_ns, task)
+            for hook in self._h.task_delete:
+                hook(self.now_ns, task)
 
     def _reap(self, task: Task) -> None:
         g = task.glet
@@ -484,8 +497,8 @@ class Kernel:
         task.wait_obj = None
         task.state = SUSPENDED
         if self._mon:
-            for m in self._mon:
-                m.task_state(self.now_ns, task, SUSPENDED, "suspended", None)
+            for hook in self._h.task_state:
+                hook(self.now_ns, task, SUSPENDED, "suspended", None)
         if task is me:
             self._switch_out()
 
@@ -580,8 +593,8 @@ class Kernel:
             core.runnable = True
         self._hash = hash((self._hash, self.now_ns, core.id, t.id))
         if self._mon and prev is not t:
-            for m in self._mon:
-                m.switch(self.now_ns, core.id, prev, t)
+            for hook in self._h.switch:
+                hook(self.now_ns, core.id, prev, t)
         if not t.is_idle and len(self.ready[t.prio]) > 1:
             self._check_rr(core)
 
@@ -627,8 +640,8 @@ class Kernel:
         t.state = READY
         self._add_ready(t)
         if self._mon:
-            for m in self._mon:
-                m.task_state(self.now_ns, t, READY, None, None)
+            for hook in self._h.task_state:
+                hook(self.now_ns, t, READY, None, None)
         self._preempt_for(t, waker_core)
 
     def _preempt_for(self, t: Task, waker_core: int | None = None) -> None:
@@ -810,8 +823,8 @@ class Kernel:
             wake_tick = self.now_ns // NS_PER_TICK + int(ticks)
             self._at(wake_tick * NS_PER_TICK, self._timeout, t, t.wake_gen)
         if self._mon:
-            for m in self._mon:
-                m.task_state(self.now_ns, t, BLOCKED, reason, obj)
+            for hook in self._h.task_state:
+                hook(self.now_ns, t, BLOCKED, reason, obj)
         self._reschedule(core)
         self._switch_out()
         return t.wake_result
@@ -831,8 +844,8 @@ class Kernel:
         t.wake_gen += 1
         self._at(self.now_ns + int(ns), self._io_done, t, t.wake_gen)
         if self._mon:
-            for m in self._mon:
-                m.task_state(self.now_ns, t, BLOCKED, reason, obj)
+            for hook in self._h.task_state:
+                hook(self.now_ns, t, BLOCKED, reason, obj)
         self._reschedule(core)
         self._switch_out()
 
@@ -871,8 +884,8 @@ class Kernel:
             t.forever = False
         if self._mon:
             if obj is not None:
-                for m in self._mon:
-                    m.wake(self.now_ns, self.actor, obj, t)
+                for hook in self._h.wake:
+                    hook(self.now_ns, self.actor, obj, t)
             self._make_ready(t)
             return
         aff = t.affinity
@@ -983,10 +996,11 @@ class Kernel:
 
     def _crit_event(self, core: Core, mux: Any, enter: bool, spin: int) -> None:
         if self._mon:
-            for m in self._mon:
-                m.crit(self.now_ns, core.id, mux, enter, spin)
-                m.sync(self.now_ns, self.actor if self.actor is not None else core.current,
-                       mux, not enter)
+            for hook in self._h.crit:
+                hook(self.now_ns, core.id, mux, enter, spin)
+            actor = core.isr_actor if core.in_isr else core.current  # the spinner on a grant
+            for hook in self._h.sync:
+                hook(self.now_ns, actor, mux, not enter)
 
     def _interrupts_on(self, core: Core) -> None:
         if core.pended_wakes:
@@ -1051,8 +1065,8 @@ class Kernel:
         self._isr_core = core
         core.in_isr = True
         if self._mon:
-            for m in self._mon:
-                m.isr(self.now_ns, core_id, name, True)
+            for hook in self._h.isr:
+                hook(self.now_ns, core_id, name, True)
         try:
             handler(*args)
         except (StopRun, TaskKilled):
@@ -1063,8 +1077,8 @@ class Kernel:
             core.in_isr = False
             self._isr_core = prev_isr
             if self._mon:
-                for m in self._mon:
-                    m.isr(self.now_ns, core_id, name, False)
+                for hook in self._h.isr:
+                    hook(self.now_ns, core_id, name, False)
         if core.yield_pending and self._can_preempt(core):
             core.yield_pending = False
             cur = core.current
@@ -1094,8 +1108,8 @@ class Kernel:
                     severity=severity, data=fields)
         self.findings.append(f)
         if self._mon:
-            for m in self._mon:
-                m.finding(f)
+            for hook in self._h.finding:
+                hook(f)
         if stop is None:
             stop = self.stop_on == "finding" or (
                 self.stop_on == "failure" and severity == "failure")
@@ -1123,22 +1137,22 @@ class Kernel:
         self.log_times.append(self.now_ns)
         self._hash = hash((self._hash, zlib.crc32(line.encode())))
         if self._mon:
-            for m in self._mon:
-                m.event(self.now_ns, self.actor, "serial", {"line": line})
+            for hook in self._h.event:
+                hook(self.now_ns, self.actor, "serial", {"line": line})
 
     def event(self, kind: str, **fields: Any) -> None:
         """A device, bus or user event for the monitors and the trace."""
         if self._mon:
             a = self.actor
-            for m in self._mon:
-                m.event(self.now_ns, a, kind, fields)
+            for hook in self._h.event:
+                hook(self.now_ns, a, kind, fields)
 
     def access(self, cell: Any, write: bool, site: str) -> None:
         """An instrumented shared access: a scheduling point, reported to the monitors."""
         if self._mon:
             a = self.actor
-            for m in self._mon:
-                m.access(self.now_ns, a, cell, write, site)
+            for hook in self._h.access:
+                hook(self.now_ns, a, cell, write, site)
         self.sched_point()
 
     def locks_held(self, actor: Any) -> tuple:
@@ -1150,6 +1164,11 @@ class Kernel:
         if core is not None and core.crit_muxes:
             return held + tuple(core.crit_muxes)
         return held
+
+    @property
+    def has_pending_events(self) -> bool:
+        """Whether any scheduled event is still to run."""
+        return any(ev[2] is not None for ev in self._heap)
 
     def event_hash(self) -> str:
         """A hash over the run's switches, Serial lines and non-nominal answers (determinism)."""
@@ -1199,8 +1218,8 @@ class Kernel:
         if self._strategy is not None:
             self._strategy.begin(self)
         self._at(at_ns, self._start_main)
-        for m in self._mon:
-            m.on_start(self)
+        for hook in self._h.on_start:
+            hook(self)
 
     def _start_main(self) -> None:
         self._main_started = True
@@ -1243,8 +1262,8 @@ class Kernel:
             if self.ended or self._stop:
                 self._kill_all()
             _current = prev
-            for m in self._mon:
-                m.on_end(self)
+            for hook in self._h.on_end:
+                hook(self)
         return self
 
     def close(self) -> None:

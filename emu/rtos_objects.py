@@ -71,15 +71,15 @@ class KObject:
         k = self.k
         if k._mon:
             a = k.actor
-            for m in k._mon:
-                m.api(k.now_ns, a, op, self, ok, value)
+            for hook in k._h.api:
+                hook(k.now_ns, a, op, self, ok, value)
 
     def _sync(self, release: bool) -> None:
         k = self.k
         if k._mon:
             a = k.actor
-            for m in k._mon:
-                m.sync(k.now_ns, a, self, release)
+            for hook in k._h.sync:
+                hook(k.now_ns, a, self, release)
 
 
 class Semaphore(KObject):

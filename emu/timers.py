@@ -20,6 +20,13 @@ ESP_TIMER_TASK_PRIORITY = 22
 ESP_TIMER_TASK_STACK = 3584
 
 
+def _edge(k: Kernel, timer: Any, release: bool) -> None:
+    """A happens-before edge end on ``timer`` (arming releases, the callback acquires)."""
+    if k._mon:
+        for hook in k._h.sync:
+            hook(k.now_ns, k.actor, timer, release)
+
+
 class Timer:
     """A FreeRTOS software timer."""
 
@@ -57,6 +64,7 @@ class TimerService:
         return svc
 
     def arm(self, t: Timer, start_tick: int) -> None:
+        _edge(self.k, t, True)  # starting a timer happens-before its callback
         self._seq += 1
         t.seq = self._seq
         t.expiry = start_tick + t.period
@@ -90,8 +98,9 @@ class TimerService:
                 else:
                     self.disarm(t)
                 if k._mon:
-                    for m in k._mon:
-                        m.api(k.now_ns, k.actor, "timer_fire", t, True, None)
+                    for hook in k._h.api:
+                        hook(k.now_ns, k.actor, "timer_fire", t, True, None)
+                _edge(k, t, False)
                 t.callback(t)
             active = [t.expiry for t in self.timers if t.active]
             wait = (min(active) - k.tick_count) if active else portMAX_DELAY
@@ -202,6 +211,7 @@ class EspTimerService:
         return svc
 
     def schedule(self, t: EspTimer) -> None:
+        _edge(self.k, t, True)
         t.handle = self.k.call_at(t.next_ns, self._expire, t, waker=True)
 
     def _expire(self, t: EspTimer) -> None:
@@ -221,6 +231,7 @@ class EspTimerService:
             while self.pending:
                 t = self.pending.pop(0)
                 if not t.deleted:
+                    _edge(self.k, t, False)
                     t.callback(t.arg)
 
 
