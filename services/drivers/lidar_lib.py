@@ -1,0 +1,192 @@
+"""LidarLib: the firmware's VL53L5CX wrapper (svc-lidar-pose.md section 2, LidarLib.cpp).
+
+begin: presence probe (5 tries, 10 ms apart), SparkFun begin (3 tries, 60 ms after each
+failure, new objects each time), 8x8, 100 ms, resolution read-back must be 64, 15 Hz (a
+rejection is only logged), row. getGrid polls data-ready every 1 ms up to a timeout, reads the
+block and keeps distance where the target status is 5 or 9, else 0. The caller holds the I2C
+mutex throughout (LidarService).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from emu.arduino import Serial, Wire, delay, millis
+from services.drivers.sparkfun_vl53l5cx import SparkFun_VL53L5CX
+from services.drivers.vl53l5cx_uld import VL53L5CX_ResultsData
+
+LIDAR_ADDR = 0x29
+PROBE_TRIES = 5
+PROBE_GAP_MS = 10
+BEGIN_TRIES = 3
+BEGIN_RETRY_MS = 60
+SETTLE_MS = 100
+ZONES = 64
+VALID_STATUS = (5, 9)
+
+
+@dataclass
+class LidarCalib:
+    """Mounting and angle-model calibration (LidarLib.h defaults)."""
+
+    fov_deg: float = 45.0
+    x_off_mm: float = 0.0
+    y_off_mm: float = 0.0
+    z_off_mm: float = 100.0
+    yaw_off_deg: float = 180.0
+    flip_lr: bool = True
+    az_scale: float = 0.5
+    az_offset_deg: float = 0.0
+    use_lut: bool = False
+    lut_deg: list[float] = field(default_factory=lambda: [-26.25, -18.75, -11.25, -3.75,
+                                                          3.75, 11.25, 18.75, 26.25])
+
+
+class LidarLib:
+    """VL53L5CX 8x8 ranging for LidarService."""
+
+    def __init__(self, row: int = 1, hz: int = 15, addr: int = LIDAR_ADDR) -> None:
+        self._addr = addr
+        self._row = row
+        self._hz = hz
+        self._started = False
+        self._sensor: SparkFun_VL53L5CX | None = None
+        self._data = VL53L5CX_ResultsData()
+        self.cal = LidarCalib()
+        self._wire: Any = Wire
+
+    # ---- bring-up -----------------------------------------------------------------------------
+    def begin(self, wire: Any = Wire) -> bool:
+        """Probe, SparkFun begin with retries, 8x8, read-back, 15 Hz, row."""
+        self._wire = wire
+        found = False
+        for i in range(PROBE_TRIES):
+            wire.beginTransmission(self._addr)
+            if wire.endTransmission() == 0:
+                found = True
+                break
+            if i < PROBE_TRIES - 1:
+                delay(PROBE_GAP_MS)
+        if not found:
+            Serial.println("[Lidar] VL53L5CX not found at 0x29")
+            return False
+        ok = False
+        for _ in range(BEGIN_TRIES):
+            self._sensor = SparkFun_VL53L5CX()
+            if self._sensor.begin(self._addr, wire):
+                ok = True
+                break
+            Serial.println("[Lidar] sensor begin failed, retrying")
+            delay(BEGIN_RETRY_MS)
+        if not ok:
+            return False
+        if not self._sensor.setResolution(ZONES):
+            Serial.println("[Lidar] setResolution(64) failed")
+            return False
+        delay(SETTLE_MS)
+        if self._sensor.getResolution() != ZONES:
+            Serial.println("[Lidar] resolution read-back is not 64")
+            return False
+        self.setRangingFrequency(self._hz)
+        self.setRow(self._row)
+        return True
+
+    def setRangingFrequency(self, hz: int) -> bool:
+        """Store hz and ask the sensor; a rejection is only logged."""
+        self._hz = hz
+        ok = self._sensor is not None and self._sensor.setRangingFrequency(hz)
+        if not ok:
+            Serial.println(f"[Lidar] ranging frequency {hz} Hz rejected")
+        return ok
+
+    def setRow(self, r: int) -> None:
+        """Strip row, clamped to 0..7."""
+        self._row = max(0, min(7, int(r)))
+
+    def row(self) -> int:
+        """Selected strip row."""
+        return self._row
+
+    def hz(self) -> int:
+        """The stored frequency (what was asked, not what the sensor took)."""
+        return self._hz
+
+    def start(self) -> None:
+        """startRanging once (its result ignored)."""
+        if not self._started and self._sensor is not None:
+            self._sensor.startRanging()
+        self._started = True
+
+    def stop(self) -> None:
+        """stopRanging if started."""
+        if self._started and self._sensor is not None:
+            self._sensor.stopRanging()
+        self._started = False
+
+    def started(self) -> bool:
+        """Ranging requested."""
+        return self._started
+
+    # ---- frames -------------------------------------------------------------------------------
+    def getGrid(self, out: list[int], timeout_ms: int | None = None) -> bool:
+        """Wait for a frame (1 ms polls up to timeout_ms; one check if None) and fill 64 zones."""
+        if not self._started or self._sensor is None:
+            return False
+        s = self._sensor
+        if timeout_ms is None:
+            if not s.isDataReady():
+                return False
+        else:
+            t0 = millis()
+            while not s.isDataReady():
+                if millis() - t0 >= timeout_ms:
+                    return False
+                delay(1)
+        d = self._data
+        if not s.getRangingData(d):
+            return False
+        dist, status = d.distance_mm, d.target_status
+        for i in range(ZONES):
+            out[i] = dist[i] if status[i] in VALID_STATUS else 0
+        return True
+
+    def getMeasurements(self, out4: list[int]) -> bool:
+        """Row strip, columns 0, 2, 4, 6 (unused by the firmware)."""
+        g = [0] * ZONES
+        if not self.getGrid(g):
+            return False
+        for i in range(4):
+            out4[i] = g[self._row * 8 + 2 * i]
+        return True
+
+    # ---- calibration and angles ---------------------------------------------------------------
+    def setCalibration(self, fov_deg: float, x_off_mm: float, y_off_mm: float, z_off_mm: float,
+                       yaw_off_deg: float, flip_lr: bool) -> None:
+        """Mounting calibration (LidarService installs 60, 40, 0, 50, 0, false)."""
+        c = self.cal
+        c.fov_deg, c.x_off_mm, c.y_off_mm, c.z_off_mm = fov_deg, x_off_mm, y_off_mm, z_off_mm
+        c.yaw_off_deg, c.flip_lr = yaw_off_deg, flip_lr
+
+    def setAzimuthStraightening(self, scale: float, offset_deg: float) -> None:
+        """Azimuth model scale and offset."""
+        self.cal.az_scale, self.cal.az_offset_deg = scale, offset_deg
+
+    def setUseLUT(self, on: bool) -> None:
+        """Use the per-column azimuth table."""
+        self.cal.use_lut = on
+
+    def elevationRad(self, r: int) -> float:
+        """theta(r) = -F/2 + (7 - r + 0.5) F/8."""
+        f = math.radians(self.cal.fov_deg)
+        return -f / 2 + (7 - r + 0.5) * f / 8
+
+    def azimuthRad(self, c: int) -> float:
+        """LUT or -F_eff/2 + (c + 0.5) F_eff/8 + offset."""
+        cal = self.cal
+        off = math.radians(cal.az_offset_deg)
+        if cal.use_lut:
+            return math.radians(cal.lut_deg[c]) + off if 0 <= c < 8 else off
+        fe = math.radians(cal.fov_deg) * cal.az_scale
+        return -fe / 2 + (c + 0.5) * fe / 8 + off
