@@ -208,6 +208,7 @@ class Kernel:
         self.failed: Finding | None = None
         self.serial_in: deque[int] = deque()
         self._booted = False
+        self._until: int | None = None
         self._stop = False
         self.ended = False
         self._n_wakers = 0
@@ -834,7 +835,11 @@ class Kernel:
         t = self._check_may_block(reason)
         if ns <= 0:
             return
+        wake = self.now_ns + int(ns)
         core = self.cores[t.core]
+        if self._nothing_before(wake, core):
+            self._skip_io(t, core, wake, reason, obj)
+            return
         self._undispatch(core)
         self._remove_ready(t)
         t.state = BLOCKED
@@ -848,6 +853,41 @@ class Kernel:
                 hook(self.now_ns, t, BLOCKED, reason, obj)
         self._reschedule(core)
         self._switch_out()
+
+    def _nothing_before(self, wake: int, core: Core) -> bool:
+        """True if nothing can happen before ``wake``: no event due, the other core has no
+        work now, and no other task could run on ``core`` meanwhile (the I/O fast path)."""
+        heap = self._heap
+        if heap and heap[0][0] <= wake:
+            return False
+        if self.cores[1 - core.id].runnable or (self._until is not None and wake > self._until):
+            return False
+        cid = core.id
+        mask = self._mask
+        ready = self.ready
+        while mask:
+            p = mask.bit_length() - 1
+            for t in ready[p]:
+                if t.state == READY and (t.affinity is None or t.affinity == cid):
+                    return False
+            mask &= ~(1 << p)
+        return True
+
+    def _skip_io(self, t: Task, core: Core, wake: int, reason: str, obj: Any) -> None:
+        """An I/O wait with nothing in between: the core idles until ``wake``, then resumes
+        ``t``; the monitors see the same states and switches as on the slow path."""
+        if self._mon:
+            now = self.now_ns
+            for hook in self._h.task_state:
+                hook(now, t, BLOCKED, reason, obj)
+            for hook in self._h.switch:
+                hook(now, core.id, t, core.idle)
+            for hook in self._h.task_state:
+                hook(wake, t, READY, None, None)
+            for hook in self._h.switch:
+                hook(wake, core.id, core.idle, t)
+        self._hash = hash((self._hash, wake, core.id, t.id))
+        self.now_ns = wake
 
     def _io_done(self, t: Task, gen: int) -> None:
         if t.wake_gen != gen or t.state != BLOCKED:
@@ -1251,6 +1291,7 @@ class Kernel:
             if t.glet is not None and not t.glet.dead:
                 t.glet.parent = self._sched
         until_ns = None if until_ms is None else int(round(until_ms * 1_000_000))
+        self._until = until_ns
         prev = _current
         _current = self
         try:
