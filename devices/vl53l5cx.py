@@ -15,6 +15,8 @@ per-zone distances, with the range noise, maximum range and target status of sec
 
 from __future__ import annotations
 
+import functools
+
 import math
 import random
 import struct
@@ -124,6 +126,7 @@ def parse_blocks(body: bytes) -> tuple[list[tuple[int, bytes]], bool]:
     return out, off == n
 
 
+@functools.lru_cache(maxsize=8)
 def results_layout(zones: int) -> tuple[list[tuple[str, int, int, int, int]], int]:
     """Offsets of the results blocks for a resolution: [(name, off, idx, typ, size)], total."""
     out = []

@@ -13,19 +13,26 @@ from emu.cli import CliError
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run the emulated robot (default scenario) or the kernel demo")
     p.add_argument("--demo", action="store_true", help="run the small built-in kernel demo")
+    p.add_argument("--scenario", metavar="FILE", help="a scenario TOML file (default: built-in)")
     p.add_argument("--duration-ms", type=float, default=None,
                    help="virtual time to run (default: the scenario's duration; demo 2000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of every random draw (default: the scenario's)")
+    p.add_argument("--fix", action="append", default=[], metavar="NAME",
+                   help="enable a firmware fix option (repeatable; 'list' lists them)")
+    p.add_argument("--trace", metavar="PATH", help="write a trace of the run (.perfetto-trace, "
+                   ".json or .vcd by extension, or the native format otherwise)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_command)
 
 
 def run_command(args: argparse.Namespace) -> int:
     if args.duration_ms is not None and args.duration_ms <= 0:
         raise CliError(f"--duration-ms must be positive, not {args.duration_ms}")
-    if args.demo or importlib.util.find_spec("emu.assembly") is None:
+    if args.demo or importlib.util.find_spec("services.main") is None:
         return run_demo(args)
-    from emu.assembly import run_robot_command
-    return run_robot_command(args)
+    from emu.robot_run import run_robot
+    return run_robot(args)
 
 
 def run_demo(args: argparse.Namespace) -> int:
@@ -34,7 +41,7 @@ def run_demo(args: argparse.Namespace) -> int:
 
     duration = args.duration_ms or 2000.0
     stats: dict = {}
-    k = Kernel(seed=args.seed)
+    k = Kernel(seed=args.seed or 0)
     t0 = time.perf_counter()
     k.run(lambda: demo_app_main(stats), until_ms=duration)
     wall = time.perf_counter() - t0

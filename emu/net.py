@@ -43,6 +43,7 @@ class NetEndpoint:
         self.clients: set[int] = set()
         self.listeners: list[Callable[[Sent], None]] = []
         self.dropped = 0
+        self.auto_connect: list[int] = []  # host clients that connect as soon as the server runs
         self._handler: Callable[[str, int, Any], None] | None = None
         self._queue: Any = None
         self._boot = -1
@@ -83,7 +84,7 @@ class NetEndpoint:
         from emu.freertos import xQueueSendFromISR
         if not xQueueSendFromISR(self._queue, (kind, client, data)):
             self.dropped += 1  # the AsyncTCP event queue (64) is full: lwIP drops it
-        self.k.event("net_rx", kind=kind, client=client,
+        self.k.event("net_rx", what=kind, client=client,
                      nbytes=len(data) if data is not None else 0)
 
     # ---------------------------------------------------------------- robot side
@@ -112,6 +113,8 @@ class NetEndpoint:
         self._queue = xQueueCreate(ASYNC_TCP_QUEUE, 0)
         xTaskCreatePinnedToCore(self._async_tcp, "async_tcp", ASYNC_TCP_STACK, None,
                                 ASYNC_TCP_PRIORITY, None, ASYNC_TCP_CORE)
+        for client in self.auto_connect:
+            self.connect(client)
 
     def _async_tcp(self, _arg: Any) -> None:
         from emu.freertos import portMAX_DELAY, xQueueReceive

@@ -61,14 +61,14 @@ class Shared(Generic[T]):
         """Load the value (a scheduling point, reported as a read at the caller's line)."""
         k = _kernel_mod._current
         if k is not None:
-            k.access(self, False, _site(sys._getframe(1)))
+            k.access(self, False, _site(sys._getframe(1)) if k._mon else "")
         return self._value
 
     def set(self, value: T) -> None:
         """Store ``value`` (a scheduling point, reported as a write at the caller's line)."""
         k = _kernel_mod._current
         if k is not None:
-            k.access(self, True, _site(sys._getframe(1)))
+            k.access(self, True, _site(sys._getframe(1)) if k._mon else "")
         self._value = value
 
     def peek(self) -> T:
@@ -126,14 +126,14 @@ class shared_field(Generic[T]):  # noqa: N801 - reads like a declaration, as dat
         c = obj.__dict__.get(self.attr) or self.cell(obj)
         k = _kernel_mod._current
         if k is not None:
-            k.access(c, False, _site(sys._getframe(1)))
+            k.access(c, False, _site(sys._getframe(1)) if k._mon else "")
         return c._value
 
     def __set__(self, obj: Any, value: T) -> None:
         c = obj.__dict__.get(self.attr) or self.cell(obj)
         k = _kernel_mod._current
         if k is not None:
-            k.access(c, True, _site(sys._getframe(1)))
+            k.access(c, True, _site(sys._getframe(1)) if k._mon else "")
         c._value = value
 
 

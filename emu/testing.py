@@ -16,8 +16,8 @@ earlier and smaller perturbations, usually one or two. :func:`run_schedule` rais
 :class:`ScheduleFailure` with the finding, the plan and the path of a saved replay file
 (``bugbot-emu replay FILE`` repeats it), not only Hypothesis's blob.
 
-Profiles: "ci" (derandomized, no example database) and "dev" (random, with a database); the
-``BUGBOT_HYPOTHESIS_PROFILE`` environment variable picks one, else "ci" when ``CI`` is set.
+Profiles: "ci" (derandomized, no example database; the default) and "dev" (random, with a
+database); the ``BUGBOT_HYPOTHESIS_PROFILE`` environment variable picks one.
 """
 
 from __future__ import annotations
@@ -59,9 +59,11 @@ for _name, _kw in PROFILES.items():
 
 
 def active_profile() -> str:
-    """The profile race tests use: $BUGBOT_HYPOTHESIS_PROFILE, else "ci" under CI, else "dev"."""
-    return os.environ.get("BUGBOT_HYPOTHESIS_PROFILE") or ("ci" if os.environ.get("CI")
-                                                           else "dev")
+    """The profile race tests use: $BUGBOT_HYPOTHESIS_PROFILE, else "ci" (deterministic).
+
+    "dev" (random draws, an example database) is opt-in, so a plain test run is the same
+    run every time."""
+    return os.environ.get("BUGBOT_HYPOTHESIS_PROFILE") or "ci"
 
 
 def race_settings(**overrides: Any) -> settings:

@@ -1,0 +1,174 @@
+"""``bugbot-emu run`` on the robot: build it from a scenario, run with progress, print a summary."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, TextIO
+
+from emu.cli import CliError
+from emu.run_summary import RunSummary
+
+#: Serial lines worth showing in the boot highlights (substrings)
+BOOT_HIGHLIGHTS = ("BugBot", "I2C", "Config", "config", "IMU", "BMI270", "LiDAR", "VL53", "Lidar",
+                   "Motion", "PCA9685", "WiFi", "Wi-Fi", "AP ", "IP", "Web", "task", "error",
+                   "fail", "FAIL", "rst:", "Guru")
+SLICES = 40
+
+
+def parse_fixes(names: list[str]) -> Any:
+    """FirmwareFixes with the named options on; 'list' prints them and exits."""
+    from services.fixes import FirmwareFixes
+    fields = {f.name: f for f in dataclasses.fields(FirmwareFixes)}
+    if "list" in names:
+        for name, f in fields.items():
+            doc = f.metadata.get("doc", "") if f.metadata else ""
+            print(f"{name:24s} {doc}")
+        raise SystemExit(0)
+    on = {}
+    for n in names:
+        for part in n.split(","):
+            part = part.strip()
+            if part == "all":
+                on.update({k: True for k in fields})
+            elif part not in fields:
+                raise CliError(f"unknown fix option {part!r}; known: {', '.join(fields)}, all")
+            else:
+                on[part] = True
+    return FirmwareFixes(**on)
+
+
+def load_scenario_arg(path: str | None) -> Any:
+    from world.scenario import ScenarioError, default_scenario, load_scenario
+    if path is None:
+        return default_scenario()
+    if not Path(path).is_file():
+        raise CliError(f"scenario file not found: {path}")
+    try:
+        return load_scenario(path)
+    except ScenarioError as e:
+        raise CliError(f"bad scenario {path}: {e}") from e
+
+
+def run_robot(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
+    from emu.assembly import build_robot
+
+    scenario = load_scenario_arg(args.scenario)
+    fixes = parse_fixes(args.fix)
+    if args.seed is not None and args.seed < 0:
+        raise CliError(f"--seed must be >= 0, not {args.seed}")
+    summary = RunSummary()
+    monitors: list[Any] = [summary]
+    recorder = None
+    if args.trace:
+        recorder = make_recorder(args.trace)
+        monitors.append(recorder)
+    robot = build_robot(scenario, seed=args.seed, fixes=fixes, monitors=monitors)
+    duration = args.duration_ms if args.duration_ms is not None else scenario.duration_ms
+    t0 = time.perf_counter()
+    try:
+        for i in range(1, SLICES + 1):
+            robot.run(until_ms=duration * i / SLICES)
+            if not args.quiet:
+                progress(i / SLICES, robot.kernel.now_ns / 1e6, time.perf_counter() - t0)
+            if robot.kernel.ended:
+                break
+        wall = time.perf_counter() - t0
+        if not args.quiet:
+            sys.stderr.write("\n")
+        print_summary(robot, summary, duration, wall, out)
+        if recorder is not None:
+            finish_recorder(recorder, args.trace, out)
+    finally:
+        robot.close()
+    return 1 if robot.kernel.failed else 0
+
+
+def progress(frac: float, t_ms: float, wall: float) -> None:
+    width = 30
+    bar = "#" * round(frac * width)
+    sys.stderr.write(f"\r[{bar:<{width}}] {t_ms / 1000:7.2f} s virtual  {wall:6.2f} s wall")
+    sys.stderr.flush()
+
+
+def make_recorder(path: str) -> Any:
+    try:
+        from emu.trace import Recorder  # type: ignore[attr-defined]
+    except ImportError as e:
+        raise CliError(f"tracing is not available in this tree: {e}") from e
+    return Recorder()
+
+
+def finish_recorder(recorder: Any, path: str, out: TextIO) -> None:
+    from emu.trace import export_by_extension  # type: ignore[attr-defined]
+    export_by_extension(recorder, path)
+    print(f"\ntrace written to {path}", file=out)
+
+
+def last_pose(robot: Any) -> tuple[float, float, float] | None:
+    """The last pose telemetry packet the host received: (x mm, y mm, yaw deg)."""
+    from services.net.ws_codec import decode_outgoing
+    from services.net.ws_packets import PosePacket
+    for sent in reversed(robot.net.outbox):
+        if isinstance(sent.frame, bytes):
+            pkt = decode_outgoing(sent.frame)
+            if isinstance(pkt, PosePacket):
+                return pkt.x_mm, pkt.y_mm, pkt.yaw_deg
+    return None
+
+
+def print_summary(robot: Any, summary: RunSummary, duration_ms: float, wall: float,
+                  out: TextIO) -> None:
+    k = robot.kernel
+    sc = robot.scenario
+    p = lambda *a: print(*a, file=out)  # noqa: E731
+    rtf = (k.now_ns / 1e9) / wall if wall > 0 else float("inf")
+    p(f"BugBot emulator: scenario '{sc.name}', seed {sc.seed}, "
+      f"{k.now_ns / 1e6:.0f} ms virtual in {wall:.2f} s wall ({rtf:.1f}x real time)")
+    fixes = [f.name for f in dataclasses.fields(robot.fixes) if getattr(robot.fixes, f.name)]
+    p(f"firmware: {'faithful (no fix options)' if not fixes else 'fixes ' + ', '.join(fixes)}")
+    p("\nBoot log (highlights):")
+    shown = 0
+    for t, line in zip(k.log_times, k.log, strict=True):
+        if any(h in line for h in BOOT_HIGHLIGHTS):
+            p(f"  {t / 1e6:9.1f} ms  {line[:100]}")
+            shown += 1
+            if shown >= 30:
+                break
+    p(f"  ({len(k.log)} Serial lines in all)")
+    p("\nTasks:")
+    p(f"  {'task':12s} {'core':>4s} {'prio':>4s} {'acts':>6s} {'rate Hz':>8s} {'p50 ms':>7s} "
+      f"{'p99 ms':>7s} {'max ms':>7s} {'misses':>6s} {'cpu %':>6s}")
+    for r in sorted(summary.task_rows(k.now_ns), key=lambda r: (str(r["core"]), -r["prio"])):
+        p(f"  {r['task']:12s} {r['core']!s:>4s} {r['prio']:4d} {r['activations']:6d} "
+          f"{r['rate_hz']:8.1f} {r['period_p50_ms']:7.2f} {r['period_p99_ms']:7.2f} "
+          f"{r['period_max_ms']:7.2f} {r['overruns']:6d} {r['cpu_pct']:6.1f}")
+    for h in summary.holds.values():
+        p(f"\n{h.name}: {h.takes} takes, {h.timeouts} failed or timed-out takes; longest hold:")
+        for name, ns in sorted(h.longest.items(), key=lambda kv: -kv[1]):
+            p(f"  {name:12s} {ns / 1e6:9.2f} ms  (total {h.total[name] / 1e6:9.1f} ms)")
+    p(f"\nFindings: {len(k.findings)}")
+    for f in k.findings[:20]:
+        p(f"  {str(f).splitlines()[0][:160]}")
+    truth = robot.world.pose()
+    p("\nPose at end:")
+    p(f"  true       x {truth.x_mm:8.1f} mm  y {truth.y_mm:8.1f} mm  yaw "
+      f"{math.degrees(truth.yaw_rad):8.2f} deg")
+    est = last_pose(robot)
+    if est is None:
+        p("  estimated  (no pose telemetry received)")
+    else:
+        turned = math.degrees(truth.yaw_rad) - sc.robot.yaw_deg  # the IMU yaw starts at 0
+        err = wrap_deg(est[2] - turned)
+        p(f"  estimated  x {est[0]:8.1f} mm  y {est[1]:8.1f} mm  yaw {est[2]:8.2f} deg "
+          f"(true turn since boot {wrap_deg(turned):+.2f} deg, yaw error {err:+.2f} deg; the "
+          f"firmware publishes IMU yaw only, x/y stay 0)")
+
+
+def wrap_deg(a: float) -> float:
+    """An angle in degrees wrapped to [-180, 180)."""
+    return (a + 180.0) % 360.0 - 180.0

@@ -1,0 +1,120 @@
+"""A light monitor for the end-of-run summary: task activations, overruns, mutex holds.
+
+It records only what ``bugbot-emu run`` prints (far less than the trace recorder), so the main
+job keeps its speed with tracing off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from emu.hooks import Monitor
+
+
+#: blocking reasons that are I/O waits inside an activation (Kernel.block_ns reasons)
+IO_REASONS = frozenset({"io", "i2c", "wire", "bus"})
+
+
+def percentile(sorted_values: list[int], q: float) -> int:
+    """The q-quantile (0..1) of an ascending list, nearest-rank."""
+    if not sorted_values:
+        return 0
+    i = min(len(sorted_values) - 1, max(0, round(q * (len(sorted_values) - 1))))
+    return sorted_values[i]
+
+
+@dataclass
+class TaskStats:
+    """Per task: when it was activated (made ready from blocked) and its overruns."""
+
+    name: str
+    core: int | None
+    prio: int
+    activations: list[int] = field(default_factory=list)
+    overruns: int = 0
+    cpu_ns: int = 0
+
+
+@dataclass
+class HoldStats:
+    """Per mutex: each holder's longest hold and the number of contended takes."""
+
+    name: str
+    longest: dict[str, int] = field(default_factory=dict)
+    total: dict[str, int] = field(default_factory=dict)
+    takes: int = 0
+    timeouts: int = 0
+
+
+class RunSummary(Monitor):
+    """Collects the figures of the run summary."""
+
+    def __init__(self, mutex_names: tuple[str, ...] = ("g_i2cMutex",)) -> None:
+        self.tasks: dict[int, TaskStats] = {}
+        self.mutex_names = mutex_names
+        self.holds: dict[str, HoldStats] = {}
+        self._held_since: dict[tuple[int, int], int] = {}
+        self._run_since: dict[int, int] = {}
+        self._blocked_on: dict[int, str | None] = {}
+
+    def task_create(self, t_ns: int, task: Any, parent: Any) -> None:
+        self.tasks[task.id] = TaskStats(task.name, task.affinity, task.base_prio)
+
+    def task_state(self, t_ns: int, task: Any, state: str, reason: str | None, obj: Any) -> None:
+        if state == "blocked":
+            self._blocked_on[task.id] = reason
+        elif state == "ready" and task.id in self.tasks:
+            # an activation is a wake from a delay or an RTOS object, not the end of an I/O wait
+            if self._blocked_on.pop(task.id, None) not in IO_REASONS:
+                self.tasks[task.id].activations.append(t_ns)
+
+    def switch(self, t_ns: int, core: int, prev: Any, nxt: Any) -> None:
+        since = self._run_since.pop(core, None)
+        if since is not None and prev is not None and prev.id in self.tasks:
+            self.tasks[prev.id].cpu_ns += t_ns - since
+        if nxt is not None and not nxt.is_idle:
+            self._run_since[core] = t_ns
+
+    def event(self, t_ns: int, actor: Any, kind: str, fields: dict[str, Any]) -> None:
+        if kind == "overrun" and actor is not None and actor.id in self.tasks:
+            self.tasks[actor.id].overruns += 1
+
+    def api(self, t_ns: int, actor: Any, op: str, obj: Any, ok: bool, value: Any) -> None:
+        name = getattr(obj, "name", None)
+        if name not in self.mutex_names or actor is None:
+            return
+        h = self.holds.get(name)
+        if h is None:
+            h = self.holds[name] = HoldStats(name)
+        key = (id(obj), actor.id)
+        if op == "take" and ok:
+            h.takes += 1
+            self._held_since[key] = t_ns
+        elif op == "timeout" or (op == "take" and not ok):
+            h.timeouts += 1
+        elif op == "give" and ok:
+            since = self._held_since.pop(key, None)
+            if since is not None:
+                dur = t_ns - since
+                h.longest[actor.name] = max(h.longest.get(actor.name, 0), dur)
+                h.total[actor.name] = h.total.get(actor.name, 0) + dur
+
+    def task_rows(self, duration_ns: int) -> list[dict[str, Any]]:
+        """One row per task: rate, period p50/p99/max, jitter, overruns, CPU share."""
+        rows = []
+        for st in self.tasks.values():
+            acts = st.activations
+            gaps = sorted(b - a for a, b in zip(acts, acts[1:], strict=False))
+            p50 = percentile(gaps, 0.5)
+            rows.append({
+                "task": st.name, "core": "-" if st.core is None else st.core, "prio": st.prio,
+                "activations": len(acts),
+                "rate_hz": len(acts) / (duration_ns / 1e9) if duration_ns else 0.0,
+                "period_p50_ms": p50 / 1e6, "period_p99_ms": percentile(gaps, 0.99) / 1e6,
+                "period_max_ms": (gaps[-1] if gaps else 0) / 1e6,
+                "jitter_ms": (percentile(gaps, 0.99) - p50) / 1e6 if gaps else 0.0,
+                "overruns": st.overruns, "cpu_pct": 100.0 * st.cpu_ns / duration_ns
+                if duration_ns else 0.0,
+            })
+        return rows
