@@ -11,7 +11,6 @@ from typing import Any
 
 from emu.hooks import Monitor
 
-
 #: blocking reasons that are I/O waits inside an activation (Kernel.block_ns reasons)
 IO_REASONS = frozenset({"io", "i2c", "wire", "bus"})
 
