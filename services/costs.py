@@ -1,0 +1,77 @@
+"""CPU cost annotations of the firmware port: one table per service, as data, and `cost(name)`.
+
+Python code takes no virtual time; these figures make the CPU time the real code spends visible
+to the scheduler (preemption, contention, jitter). I2C transfers, Wi-Fi and flash waits are not
+in here: the bus model and the delays charge those. Unless a source says otherwise a figure is an
+estimate for the ESP32-S3 at 240 MHz (Xtensa LX7 with single-precision FPU, code and data in
+cache), from an instruction count of the C it stands for; the spread is the jitter choice point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from emu.freertos import cpu_us
+
+EST = "estimate at 240 MHz"
+
+
+@dataclass(frozen=True)
+class Cost:
+    """One annotated code path: nominal microseconds, jitter spread, what it is, the source."""
+
+    us: float
+    jitter_us: int
+    what: str
+    source: str = EST
+
+
+COSTS: dict[str, Cost] = {
+    # OdomService / BMI270Driver (svc-motion-odom.md section 1)
+    "odom.integrate": Cost(6.0, 1, "readYawDeg math: spike gate, IIR, two-tier bias estimator, "
+                           "integral, wrap into [0, 360) (~1,400 cycles)"),
+    "odom.publish": Cost(1.0, 0, "deg -> rad and the Pose2D copy between PoseBus get and update "
+                         "(~240 cycles)"),
+    # MotionService / MotionLib (section 2, 3)
+    "motion.set_command": Cost(2.0, 0, "setCommandVec: three clamps, stores, millis(), the "
+                               "notify call (in the caller's task)"),
+    "motion.control": Cost(20.0, 3, "one motion iteration before the bus: cosf/sinf for field "
+                           "centric, wrap180, yaw-rate EMA, heading PD with response scaling, "
+                           "slew of three axes (~4,800 cycles)"),
+    "motion.drive_mix": Cost(4.0, 1, "MotionLib::drive mix, scaling and 12 lroundf duty "
+                             "conversions (I2C excluded)"),
+    # LidarService / LidarLib (svc-lidar-pose.md section 3)
+    "lidar.parse": Cost(120.0, 10, "ULD result parse (byte-swap of the ~1.4 KB block, 64-zone "
+                        "unpack) and LidarLib's status filter, inside the I2C lock"),
+    "lidar.publish": Cost(8.0, 1, "4-value strip and the 64-zone grid copy into the shared "
+                          "buffer inside the spinlock (~1,900 cycles)"),
+    # WiFiService net_tx and WebWS (svc-vision.md section 8, protocol-ws.md section 2)
+    "net_tx.pose": Cost(15.0, 2, "PoseBus copy, yaw to degrees, 20-byte packet build"),
+    "net_tx.battery": Cost(60.0, 5, "battery ADC one-shot read and snprintf of "
+                           "{\"battery_volts\":%.2f}"),
+    "ws.send_binary": Cost(40.0, 5, "AsyncWebSocket::binaryAll: shared buffer allocation and one "
+                           "queue entry per client (lwIP sends later in async_tcp)"),
+    "ws.send_text": Cost(40.0, 5, "AsyncWebSocket::textAll, as binaryAll"),
+    "ws.rx_binary": Cost(8.0, 1, "frame-info checks, length/magic switch, float unpack, callback"),
+    "ws.rx_text": Cost(30.0, 5, "payload copy + NUL, strstr-based dispatch over ~15 keys "
+                       "(WebWS.cpp:6-28, main.cpp:750-792)"),
+    "ws.event": Cost(10.0, 2, "connect/disconnect: client counter, cleanupClients, callback"),
+    # loopTask (firmware-tasks.md section 6)
+    "loop.body": Cost(12.0, 2, "one loop() pass with nothing to do: Serial.available, millis "
+                      "comparisons, rail gating, housekeeping timers"),
+    "loop.battery_read": Cost(30.0, 3, "analogRead on ADC1 and the divider conversion"),
+    "chime.step": Cost(35.0, 3, "one chime step: LEDC write and a WS2812 show (24 bits x "
+                       "1.25 us = 30 us with interrupts enabled)"),
+    # setup (firmware-tasks.md section 4) and the serial shell
+    "setup.config_load": Cost(6000.0, 500, "LittleFS mount and read + parse of the four config "
+                              "files (~1 ms flash read per file, estimate)"),
+    "flash.write_file": Cost(12000.0, 2000, "writing one config file (one 4 KiB block erase + "
+                             "program on SPI NOR flash, typical 10-15 ms)"),
+}
+"""Every annotated path: name -> cost."""
+
+
+def cost(name: str) -> None:
+    """Charge the CPU time of the code path ``name`` to the calling task."""
+    c = COSTS[name]
+    cpu_us(c.us, c.jitter_us)

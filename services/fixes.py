@@ -1,0 +1,129 @@
+"""Named fix options for the firmware's known hazards (firmware-locking.md section 4).
+
+Every option is False by default: the default build is the faithful port, hazards included.
+A test turns one option on to show that the finding of the faithful build goes away. The table
+`FIXES` says, as data, which hazard each option addresses and exactly what it changes; the
+dataclass fields carry the same one-line text as ``metadata["doc"]`` for the command line.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+
+@dataclass(frozen=True)
+class FixInfo:
+    """One fix option: the hazard it addresses, what goes wrong, and what the fix changes."""
+
+    hazard: str
+    problem: str
+    change: str
+    where: str
+
+
+FIXES: dict[str, FixInfo] = {
+    "h2": FixInfo(
+        "H2",
+        "the ToF task holds g_i2cMutex through a data-ready poll of up to 50 ms plus a ~40 ms "
+        "result read (and ~3 s at bring-up), longer than motion's 50 ms and odom's 60 ms lock "
+        "timeouts; odom gaps > 50 ms are then dropped from the yaw integral",
+        "LidarService takes g_i2cMutex per I2C transaction (a locking Wire: data-ready polls and "
+        "every 32-byte chunk of the result read lock and release separately, the 1 ms poll "
+        "sleeps run unlocked; the bring-up too); the BMI270 gap guard integrates gaps up to "
+        "0.5 s with the current rate instead of dropping them",
+        "services/lidar_service.py, services/core/bus_locks.py (LockingWire), "
+        "services/odom_service.py"),
+    "h3": FixInfo(
+        "H3",
+        "on a 50 ms output-lock timeout motion skips the PCA9685 write (the old duty stays "
+        "applied, even after Stop) although the slew state already advanced; the re-init flag "
+        "is cleared before its 100 ms lock, so a failed lock loses the PCA9685 re-init",
+        "on an output-lock timeout the slew state is rolled back to what was last written and "
+        "the iteration is retried at once (no wait for the next period); the re-init flag is "
+        "cleared only after the re-init ran under the lock",
+        "services/motion_service.py"),
+    "h4": FixInfo(
+        "H4",
+        "no command deadman in Wi-Fi mode: the teleop timeout only zeroes a command that is "
+        "already zero, so a host that dies mid-drive leaves the robot driving",
+        "motion zeroes a non-zero command when no setCommand/setCommandVec arrived for "
+        "teleop_timeout_ms (0 keeps it disabled)",
+        "services/motion_service.py"),
+    "h5": FixInfo(
+        "H5",
+        "the command vector is three unprotected floats stored and loaded one by one from "
+        "several tasks, so motion can act on a torn mix of two commands",
+        "setCommandVec stores, and the motion task loads, the three floats as one struct "
+        "inside a spinlock (MotionService cmdMux_)",
+        "services/motion_service.py"),
+    "h12": FixInfo(
+        "H12",
+        "BMI270 driver state (bias, filter, yaw integral, offset, the sample struct) is used "
+        "by odom and by callers of recalibrateBias/correctYawRad in other tasks with no lock",
+        "OdomService serialises every driver call (readYawDeg, recalibrateBias, correctYawRad, "
+        "the accessors) with a driver mutex",
+        "services/odom_service.py"),
+    "h13": FixInfo(
+        "H13",
+        "odom publishes yaw as PoseBus get -> modify -> update in two critical sections, so a "
+        "second pose writer between them has its x/y overwritten",
+        "odom publishes with PoseBus.update_yaw: read-modify-write in one critical section",
+        "services/core/pose_bus.py, services/odom_service.py"),
+}
+"""The fix options as data: name -> hazard, problem, change, files."""
+
+
+def _opt(name: str) -> Any:
+    info = FIXES[name]
+    return field(default=False, metadata={"doc": f"{info.hazard}: {info.change}",
+                                          "hazard": info.hazard})
+
+
+@dataclass(frozen=True)
+class FirmwareFixes:
+    """Which hazard fixes are on; all False (the default) is the faithful firmware."""
+
+    h2: bool = _opt("h2")
+    h3: bool = _opt("h3")
+    h4: bool = _opt("h4")
+    h5: bool = _opt("h5")
+    h12: bool = _opt("h12")
+    h13: bool = _opt("h13")
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """All option names, in declaration order."""
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def of(cls, names: Iterable[str]) -> FirmwareFixes:
+        """The options named in ``names`` on ("all" turns every option on)."""
+        on: dict[str, bool] = {}
+        for n in names:
+            if n == "all":
+                on.update(dict.fromkeys(cls.names(), True))
+            elif n not in FIXES:
+                raise ValueError(f"unknown fix option {n!r}; known: {', '.join(cls.names())}")
+            else:
+                on[n] = True
+        return cls(**on)
+
+    @classmethod
+    def all(cls) -> FirmwareFixes:
+        """Every fix on."""
+        return cls.of(["all"])
+
+    def enabled(self) -> tuple[str, ...]:
+        """The names of the options that are on."""
+        return tuple(n for n in self.names() if getattr(self, n))
+
+    @property
+    def faithful(self) -> bool:
+        """True when no fix is on."""
+        return not self.enabled()
+
+
+FAITHFUL = FirmwareFixes()
+"""The default build: every fix off."""

@@ -1,0 +1,668 @@
+"""main.cpp: the firmware entry, setup() and loop(), wiring the services as the robot does.
+
+firmware-tasks.md sections 4 and 6. `make_app(fixes, fs_root)` gives the ``app_main`` that
+arduino-esp32 runs: ``loopTask`` (core 1, priority 1) runs `setup()` once, then `loop()` for
+ever. The static singletons of main.cpp:71-95 are built at each boot (an ``esp_restart`` gives
+fresh ones); the LittleFS partition (``fs_root``) persists. Hardware is reached only through
+Wire, the GPIO/ADC pins and ``emu.net``.
+
+Not ported (out of this part's scope) and replaced by stubs or skipped, each noted where it
+happens: ActuatorService (servos, buzzer, LED), DroidChime's sound and LED (a stub `chime` task
+keeps its queue and step timing), CameraService (a stub `cam` task keeps the boot-time suspend
+handshake), the camera HTTP server, CV services, CalibService, MIDI, mDNS, the config portal,
+ESP-NOW, and the sleep paths (firmware-tasks.md section 7).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from emu.arduino import (
+    HIGH,
+    INPUT_PULLUP,
+    LOW,
+    OUTPUT_OPEN_DRAIN,
+    Serial,
+    Wire,
+    arduino_main,
+    delay,
+    delayMicroseconds,
+    digitalRead,
+    digitalWrite,
+    millis,
+    pinMode,
+)
+from emu.freertos import (
+    esp_restart,
+    pdMS_TO_TICKS,
+    portMAX_DELAY,
+    uxQueueMessagesWaiting,
+    vTaskDelay,
+    xQueueCreate,
+    xQueueOverwrite,
+    xQueueReceive,
+)
+from emu.kernel import current_kernel
+from emu.shared import Shared, shared_field
+from services.board_power_lib import BoardPowerLib
+from services.config.app_config import AppConfig
+from services.config.config_service import ConfigService
+from services.config.config_shell import (
+    SerialLineReader,
+    ShellCommandKind,
+    apply_set,
+    espnow_off,
+    espnow_provision,
+    format_config_list,
+    help_lines,
+    parse_shell_line,
+    provisioning_line,
+)
+from services.config.littlefs import FsFault, FsFaults, LittleFS
+from services.config.robot_config import LOOP_TIMINGS, ROBOT_CONFIG, SYSTEM
+from services.core.bus_locks import I2C_LOCK, I2C_UNLOCK, create_i2c_mutex
+from services.core.pose_bus import PoseBus
+from services.costs import cost
+from services.fixes import FAITHFUL, FirmwareFixes
+from services.lidar_service import LidarService
+from services.motion_service import MotionService
+from services.net.web_ws import WebWS
+from services.net.ws_codec import (
+    TextCalibrate,
+    TextCamera,
+    TextCmdIgnored,
+    TextCommand,
+    TextSettings,
+    TextVector,
+)
+from services.odom_service import OdomService
+from services.util.task_util import STACK_KB, CreateTaskPSRAM
+from services.wifi_service import WiFiService
+
+PINS = ROBOT_CONFIG.pins
+SERIAL_WAIT_MS = 200
+SLEEP_SWITCH_SETTLE_MS = 5
+RECOVERY_HALF_PERIOD_US = 5
+RECOVERY_MAX_CLOCKS = 9
+WIRE_RESTART_MS = 2
+SCAN_FIRST, SCAN_LAST = 0x08, 0x77
+SCAN_LOCK_MS = 500
+DEEP_SLEEP_RAIL_OFF_MS = 20
+LOOP_DELAY_TICKS = 2
+LOW_BATTERY_MIN_V = 0.5
+GYRO_RECAL_IDLE_MS = 3000
+CAMERA_SUSPEND_TIMEOUT_MS = 5000
+CAMERA_SUSPEND_POLL_MS = 10
+DIE_TEMP_C = 42.0  # emulation: a fixed die temperature for the `temp` command
+STA_MAC = bytes.fromhex("240AC4A1B2C3")  # emulation: the station MAC printed by espnow_init
+
+# ---------------------------------------------------------------------- DroidChime (stub)
+
+CHIME_STARTUP, CHIME_CONNECTED, CHIME_DISCONNECTED, CHIME_LOW_BATTERY = 0, 1, 2, 3
+CHIME_FOUND_OBJECT, CHIME_CALIB_START, CHIME_CALIB_DONE, CHIME_CALIB_ERROR = 4, 5, 6, 7
+CHIME_TAG_ID = 8
+
+CHIME_STEPS_MS: dict[int, tuple[int, ...]] = {
+    CHIME_STARTUP: (70, 55, 55, 25, 85, 18, 50, 140),
+    CHIME_CONNECTED: (60, 55, 85, 18, 80),
+    CHIME_DISCONNECTED: (80, 75, 100, 28, 140),
+    CHIME_LOW_BATTERY: (140, 110, 140, 110, 140, 70),
+    CHIME_FOUND_OBJECT: (50, 48, 38, 20, 55, 58, 22, 35, 100),
+    CHIME_CALIB_START: (75, 35, 75, 35, 180),
+    CHIME_CALIB_DONE: (65, 65, 65, 170),
+    CHIME_CALIB_ERROR: (80, 40, 80, 40, 180),
+    CHIME_TAG_ID: (65, 55),
+}
+"""Step durations of each chime sequence (svc-vision.md section 10.3)."""
+
+CHIME_SLICE_MS = 10
+
+
+class DroidChime:
+    """Stub of DroidChime: the 1-slot queue and the `chime` task's step timing, no sound/LED."""
+
+    stop_ = shared_field(False, name="DroidChime.stop_")
+
+    def __init__(self) -> None:
+        self.queue_: Any = None
+        self.task: Any = None
+        self.played: list[tuple[int, int]] = []  # (t_ns, event) when a sequence started
+
+    def begin(self) -> bool:
+        """Queue of one 16-bit item and the chime task (6144 B PSRAM, prio 1, core 1)."""
+        self.queue_ = xQueueCreate(1, 2)
+        if self.queue_ is None:
+            return False
+        out: list[Any] = [None]
+        ok = CreateTaskPSRAM(self._task, "chime", 6144, None, 1, 1, out)
+        self.task = out[0]
+        return ok
+
+    def play(self, event: int, data: int = 0) -> None:
+        """Interrupt what plays and replace anything pending."""
+        if self.queue_ is None:
+            return
+        self.stop_ = True
+        xQueueOverwrite(self.queue_, ((event & 0xFF) << 8) | (data & 0xFF))
+
+    def _task(self, _arg: Any) -> None:
+        buf: list[Any] = [0]
+        k = current_kernel()
+        while True:
+            xQueueReceive(self.queue_, buf, portMAX_DELAY)
+            event = (buf[0] >> 8) & 0xFF
+            self.stop_ = False
+            self.played.append((k.now_ns, event))
+            for step in CHIME_STEPS_MS.get(event, ()):
+                cost("chime.step")
+                left = step
+                while left > 0 and not self.stop_ and uxQueueMessagesWaiting(self.queue_) == 0:
+                    chunk = min(CHIME_SLICE_MS, left)
+                    vTaskDelay(pdMS_TO_TICKS(chunk))
+                    left -= chunk
+                if self.stop_ or uxQueueMessagesWaiting(self.queue_):
+                    break
+
+
+# ---------------------------------------------------------------------- CameraService (stub)
+
+class CameraService:
+    """Stub of the `cam` task: only the pause/idle handshake that makes setup stall ~0.6 s."""
+
+    pause_requested_ = shared_field(False, name="CameraService.pauseRequested_")
+    idle_ = shared_field(False, name="CameraService.idle_")
+
+    def __init__(self) -> None:
+        self.task: Any = None
+
+    def start(self) -> bool:
+        """Create `cam` (48 KiB PSRAM, priority 1, core 0)."""
+        out: list[Any] = [None]
+        ok = CreateTaskPSRAM(self._task, "cam", STACK_KB(48), None, 1, 0, out)
+        self.task = out[0]
+        return ok
+
+    def _task(self, _arg: Any) -> None:
+        vTaskDelay(pdMS_TO_TICKS(600))
+        while True:
+            if self.pause_requested_:
+                self.idle_ = True
+                vTaskDelay(pdMS_TO_TICKS(50))
+                continue
+            self.idle_ = False
+            vTaskDelay(pdMS_TO_TICKS(1000))  # no camera is emulated: the init retry period
+
+    def suspend(self) -> bool:
+        """Request a pause and wait (up to 5 s) until the task reports idle."""
+        self.pause_requested_ = True
+        t0 = millis()
+        while not self.idle_:
+            if millis() - t0 >= CAMERA_SUSPEND_TIMEOUT_MS:
+                return False
+            vTaskDelay(pdMS_TO_TICKS(CAMERA_SUSPEND_POLL_MS))
+        return True
+
+    def resume(self) -> None:
+        """Clear the pause request (no camera init is emulated)."""
+        self.pause_requested_ = False
+
+
+# ---------------------------------------------------------------------- the firmware
+
+
+class Firmware:
+    """main.cpp's static objects and its setup()/loop() bodies."""
+
+    def __init__(self, fixes: FirmwareFixes, fs: LittleFS) -> None:
+        self.fixes = fixes
+        self.fs = fs
+        self.runtime_cfg = AppConfig()
+        self.cfg_loaded = False
+        self.cfg_svc = ConfigService(fs, log=self._config_log)
+        self.pose = PoseBus()
+        self.odom = OdomService(fixes)
+        self.motion = MotionService(fixes)
+        self.lidar = LidarService(fixes)
+        self.power = BoardPowerLib()
+        self.ws = WebWS()
+        self.wifi = WiFiService()
+        self.chime = DroidChime()
+        self.camera = CameraService()
+        self.sleep_entry_in_progress: Shared[bool] = Shared("g_sleepEntryInProgress", False)
+        self.net_ok = False
+        self.espnow_mode = False
+        self.i2c_devices: list[int] = []
+        self.recovery_clocks = 0
+        self.shell = SerialLineReader()
+        self.actuator_last_use_ms = 0
+        self.last_power_log_ms = 0
+        self.last_low_batt_ms = 0
+        self.usb_state: bool | None = None
+        self.deb_raw: int | None = None
+        self.deb_since_ms = 0
+        self.sleep_reported = False
+        self.setup_done_ms: int | None = None
+        self.loop_count = 0
+
+    # ---- setup (main.cpp:563-838) ---------------------------------------------------------
+    def setup(self) -> None:
+        """The boot sequence of firmware-tasks.md section 4."""
+        Serial.begin(SYSTEM.serial_baud)
+        delay(SERIAL_WAIT_MS)
+        k = current_kernel()
+        Serial.println(f"[BugBot] firmware boot #{k.boot_count} (emulated port)")
+        # step 2, the RTC "boot to sleep" flag: only the runtime sleep path sets it (not ported)
+        pinMode(PINS.sleep_toggle, INPUT_PULLUP)
+        delay(SLEEP_SWITCH_SETTLE_MS)
+        cause = "power-on" if k.boot_count == 0 else "software reset"
+        Serial.println(f"[Boot] wake cause: {cause}")
+        Serial.println(f"[Boot] CPU {SYSTEM.cpu_mhz} MHz")
+        self.start_i2c()
+        self.load_config()
+        cfg = self.runtime_cfg
+        delay(cfg.system.boot_delay_ms)
+        self.power.begin()
+        if digitalRead(PINS.sleep_toggle) == LOW:
+            self.deep_sleep()
+            return
+        # step 9: ActuatorService.begin (servos 90 deg, buzzer off, LED off) is not ported; its
+        # "last use" time is kept because the loop's rail gating reads it
+        self.actuator_last_use_ms = millis()
+        self.chime.begin()
+        Serial.println(f"[Power] USB {'present' if self.power.usb_present() else 'absent'}, "
+                       f"battery {self.power.battery_volts():.2f} V")
+        self.debounced_sleep(millis())  # step 10: the first call is never "stable"
+        self.power.set_system_enabled(True)
+        Serial.println("[Power] peripheral rail on")
+        self.i2c_scan()
+        rc = ROBOT_CONFIG
+        self.odom.start(self.pose, rc.odom_hz)
+        s = cfg.system
+        self.motion.configure_auto_power(s.auto_peripheral_power, s.peripheral_idle_timeout_ms,
+                                         s.peripheral_power_on_settle_ms)
+        self.motion.start(self.pose, self.power)
+        self.lidar.start(rc.lidar_row, rc.lidar_hz)
+        Serial.println("[Tasks] odom, motion, lidar started")
+        if s.espnow_enabled:
+            self.espnow_mode = True
+            Serial.println("[ESP-NOW] mode selected: ESP-NOW is not emulated (no radio)")
+            self.chime.play(CHIME_STARTUP)
+            self.setup_done_ms = millis()
+            return
+        self.setup_wifi()
+        self.setup_done_ms = millis()
+        Serial.println(f"[BugBot] setup done at {self.setup_done_ms} ms")
+
+    def start_i2c(self) -> None:
+        """Bus recovery clocking, STOP, Wire end/2 ms/begin, 400 kHz, 100 ms, new g_i2cMutex."""
+        sda, scl = PINS.i2c_sda, PINS.i2c_scl
+        half = RECOVERY_HALF_PERIOD_US
+        pinMode(sda, OUTPUT_OPEN_DRAIN)
+        pinMode(scl, OUTPUT_OPEN_DRAIN)
+        digitalWrite(sda, HIGH)
+        digitalWrite(scl, HIGH)
+        delayMicroseconds(half)
+        clocks = 0
+        while digitalRead(sda) == LOW and clocks < RECOVERY_MAX_CLOCKS:
+            digitalWrite(scl, LOW)
+            delayMicroseconds(half)
+            digitalWrite(scl, HIGH)
+            delayMicroseconds(half)
+            clocks += 1
+        digitalWrite(scl, LOW)  # STOP: SDA rises while SCL is high
+        delayMicroseconds(half)
+        digitalWrite(sda, LOW)
+        delayMicroseconds(half)
+        digitalWrite(scl, HIGH)
+        delayMicroseconds(half)
+        digitalWrite(sda, HIGH)
+        delayMicroseconds(half)
+        self.recovery_clocks = clocks
+        if clocks:
+            stuck = " (SDA still low)" if digitalRead(sda) == LOW else ""
+            Serial.println(f"[I2C] bus recovery: {clocks} SCL clocks{stuck}")
+        Wire.end()
+        delay(WIRE_RESTART_MS)
+        Wire.begin(sda, scl)
+        Wire.setClock(ROBOT_CONFIG.i2c_hz)
+        Wire.setTimeOut(ROBOT_CONFIG.i2c_timeoutms)
+        create_i2c_mutex()
+        rc = ROBOT_CONFIG
+        Serial.println(f"[I2C] started on SDA {sda} / SCL {scl} at {rc.i2c_hz // 1000} kHz, "
+                       f"timeout {rc.i2c_timeoutms} ms")
+
+    def _config_log(self, line: str) -> None:
+        Serial.println(line)
+        if "written with defaults" in line:
+            cost("flash.write_file")
+
+    def load_config(self) -> None:
+        """Defaults, mount, write missing files, parse the four files, push motion, print."""
+        cost("setup.config_load")
+        self.runtime_cfg, self.cfg_loaded = self.cfg_svc.boot_load()
+        cfg = self.runtime_cfg
+        self.motion.configure(cfg.motion)
+        if self.cfg_loaded:
+            Serial.println("[Config] loaded from LittleFS")
+        else:
+            Serial.println("[Config] not loaded: using defaults")
+            if cfg.system.safe_boot_on_config_error:
+                Serial.println("[Config] safe boot: running on defaults")
+        w, m, s = cfg.wifi, cfg.motion, cfg.system
+        Serial.println(f"[Config] wifi: sta={int(w.sta_enabled)} ap={int(w.ap_enabled)} "
+                       f"ap_ssid={w.ap_ssid} hostname={w.hostname}")
+        Serial.println(f"[Config] motion: field_centric={int(m.field_centric)} "
+                       f"control_rate_hz={m.control_rate_hz} teleop_timeout_ms="
+                       f"{m.teleop_timeout_ms} heading_hold={int(m.heading_hold_enabled)}")
+        Serial.println(f"[Config] system: boot_delay_ms={s.boot_delay_ms} telemetry_rate_hz="
+                       f"{s.telemetry_rate_hz} udp={int(s.udp_messages_enabled)} auto_power="
+                       f"{int(s.auto_peripheral_power)} espnow={int(s.espnow_enabled)}")
+
+    def i2c_scan(self) -> None:
+        """Probe 0x08..0x77 under g_i2cMutex (500 ms)."""
+        found: list[int] = []
+        if I2C_LOCK(SCAN_LOCK_MS):
+            for addr in range(SCAN_FIRST, SCAN_LAST + 1):
+                Wire.beginTransmission(addr)
+                if Wire.endTransmission() == 0:
+                    found.append(addr)
+            I2C_UNLOCK()
+            names = " ".join(f"0x{a:02X}" for a in found) or "none"
+            Serial.println(f"[I2C] scan: {names} ({len(found)} devices)")
+        else:
+            Serial.println("[I2C] scan skipped: bus busy")
+        self.i2c_devices = found
+
+    def deep_sleep(self) -> None:
+        """Switch at SLEEP on power-up: arm wake on GPIO2 high, rail off, 20 ms, deep sleep."""
+        Serial.println("[Sleep] switch at SLEEP: deep sleep until it moves to RUN")
+        self.power.set_system_enabled(False)
+        delay(DEEP_SLEEP_RAIL_OFF_MS)
+        while True:  # deep sleep: nothing runs until a wake reset (not emulated)
+            vTaskDelay(portMAX_DELAY)
+
+    def setup_wifi(self) -> None:
+        """The Wi-Fi branch of setup (main.cpp:690-837)."""
+        cfg = self.runtime_cfg
+        w = cfg.wifi
+        # 1: static files and the config portal routes are not emulated
+        self.wifi.configure(w.sta_enabled, w.ap_enabled, w.sta_ssid, w.sta_password,
+                            w.wifi_sleep, w.ap_ssid, w.ap_password, w.connect_timeout_ms)
+        self.wifi.set_hostname(w.hostname)
+        motion = self.motion
+        sleeping = self.sleep_entry_in_progress.get
+
+        def on_control(d: int, speed: float) -> None:
+            if not sleeping():
+                motion.set_command(d, speed)
+
+        def on_vector(lon: float, lat: float, rot: float) -> None:
+            if not sleeping() and not self.calibration_running():
+                motion.set_command_vec(lon, lat, rot)
+
+        self.ws.on_control(on_control)
+        self.ws.on_motion_vec(on_vector)
+        self.wifi.sleep_guard = sleeping
+        s = cfg.system
+        if s.udp_messages_enabled:
+            ok = self.wifi.start_with_telemetry(self.ws, self.pose, self.lidar, motion,
+                                                self.power, s.telemetry_rate_hz,
+                                                s.telemetry_rate_hz)
+        else:
+            ok = self.wifi.start(self.ws)
+        self.net_ok = ok
+        if ok:
+            if s.midi_enabled:
+                Serial.println("[MIDI] AppleMIDI session 'BugBot' on port 5004 (not emulated)")
+            if w.mdns_enabled:
+                Serial.println(f"[mDNS] {w.hostname}.local (not emulated)")
+        else:
+            Serial.println("[WiFi] network start failed: no web UI, MIDI or mDNS")
+        self.ws.on_connect(lambda: self.chime.play(CHIME_CONNECTED))
+        self.ws.on_disconnect(lambda: self.chime.play(CHIME_DISCONNECTED))
+        self.ws.on_text(self.on_ws_text)
+        # 7: CV services and TinyML are not ported
+        if self.camera.start():
+            Serial.println("[Camera] capture task started; suspending until 'camera on'")
+            self.camera.suspend()
+        # 9: calibration (CalibService, kinematics.cfg) is not ported
+        if ok:
+            Serial.println(f"[WiFi] IP {self.wifi.ip()}, http://{w.hostname}.local/")
+        self.chime.play(CHIME_STARTUP)
+
+    def calibration_running(self) -> bool:
+        """CalibService::isRunning (calibration is not ported: never running)."""
+        return False
+
+    def on_ws_text(self, cmd: TextCommand) -> None:
+        """The text-command lambda (main.cpp:750-792), in async_tcp."""
+        if isinstance(cmd, TextVector):
+            self.motion.set_command_vec(cmd.longitudinal, cmd.lateral, cmd.rotational)
+            return
+        if self.sleep_entry_in_progress.get():
+            return
+        if isinstance(cmd, TextCalibrate):
+            if not cmd.cancel:
+                self.chime.play(CHIME_CALIB_START)  # calibration itself is not ported
+            return
+        if isinstance(cmd, TextCmdIgnored):
+            return
+        if isinstance(cmd, TextCamera):
+            if cmd.power == "on":
+                self.camera.resume()
+            elif cmd.power == "off":
+                self.camera.suspend()
+            return
+        if isinstance(cmd, TextSettings):
+            m = self.runtime_cfg.motion
+            changed = False
+            if cmd.field_centric is not None:
+                m.field_centric = cmd.field_centric
+                changed = True
+            if cmd.heading_hold_enabled is not None:
+                m.heading_hold_enabled = cmd.heading_hold_enabled
+                changed = True
+            if changed:
+                self.motion.configure(m)  # not saved (H14: copied while motion reads it)
+            # servo/buzzer/LED keys go to ActuatorService, which is not ported
+
+    # ---- loop (main.cpp:1079-1203) --------------------------------------------------------
+    def loop(self) -> None:
+        """One pass of loop() (firmware-tasks.md section 6), then vTaskDelay(2)."""
+        self.loop_count += 1
+        cost("loop.body")
+        self.serial_shell()
+        if self.setup_done_ms is None:
+            vTaskDelay(LOOP_DELAY_TICKS)
+            return
+        now = millis()
+        cfg = self.runtime_cfg
+        sleeping = self.sleep_entry_in_progress.get()
+        if self.espnow_mode or cfg.system.espnow_enabled:
+            if not self.power.system_enabled():
+                self.power.set_system_enabled(True)
+                self.motion.signal_power_restored()
+            self.usb_log()
+            self.check_sleep_switch(now)
+            self.low_battery(now)
+            vTaskDelay(LOOP_DELAY_TICKS)
+            return
+        # 2: calibration tick (not ported)
+        auto = cfg.system.auto_peripheral_power
+        if not sleeping and not auto and not self.power.system_enabled():
+            self.power.set_system_enabled(True)
+            self.motion.signal_power_restored()
+        self.usb_log()  # 4 (the USB battery-LED pulse needs ActuatorService: not ported)
+        if auto and not sleeping:
+            self.auto_power(now)
+        if now - self.last_power_log_ms > LOOP_TIMINGS.power_log_ms:
+            self.last_power_log_ms = now
+            Serial.println(f"[Power] rail={int(self.power.system_enabled())} "
+                           f"usb={int(self.power.usb_present())} "
+                           f"battery={self.power.battery_volts():.2f}V "
+                           f"clients={self.ws.client_count()}")
+        self.check_sleep_switch(now)
+        self.low_battery(now)
+        if self.motion.is_idle():  # 9: needs the sleep-quiesced flag: never true here
+            if now - self.motion.last_non_zero_cmd_ms_ > GYRO_RECAL_IDLE_MS:
+                self.odom.recalibrate_bias()
+        # 10: MIDI update (not ported)
+        self.ws.poll()
+        vTaskDelay(LOOP_DELAY_TICKS)
+
+    def auto_power(self, now: int) -> None:
+        """Rail wanted by motion, actuators or any WebSocket client; switch it accordingly."""
+        actuators = now - self.actuator_last_use_ms < \
+            self.runtime_cfg.system.peripheral_idle_timeout_ms
+        wanted = self.motion.wants_peripheral_power(now) or actuators \
+            or self.ws.client_count() > 0
+        on = self.power.system_enabled()
+        if wanted and not on:
+            self.power.set_system_enabled(True)
+            self.motion.signal_power_restored()
+        elif not wanted and on:
+            self.power.set_system_enabled(False)
+
+    def usb_log(self) -> None:
+        """Print USB plug/unplug changes."""
+        usb = self.power.usb_present()
+        if usb != self.usb_state:
+            if self.usb_state is not None:
+                Serial.println(f"[Power] USB {'connected' if usb else 'removed'}")
+            self.usb_state = usb
+
+    def debounced_sleep(self, now: int) -> bool:
+        """80 ms debounce of the SLEEP level; the first call is never stable."""
+        raw = digitalRead(PINS.sleep_toggle)
+        if self.deb_raw is None or raw != self.deb_raw:
+            self.deb_raw = raw
+            self.deb_since_ms = now
+            return False
+        return raw == LOW and now - self.deb_since_ms >= LOOP_TIMINGS.sleep_debounce_ms
+
+    def check_sleep_switch(self, now: int) -> None:
+        """Debounced switch at SLEEP -> sleep reboot (the sleep paths are not ported)."""
+        if self.debounced_sleep(now) and not self.sleep_reported:
+            self.sleep_reported = True
+            Serial.println("[Sleep] switch at SLEEP: sleep reboot requested (not emulated)")
+
+    def low_battery(self, now: int) -> None:
+        """At most every 60 s: 0.5 V < battery < 3.5 V -> LOW_BATTERY chime."""
+        if now - self.last_low_batt_ms < LOOP_TIMINGS.low_battery_log_ms:
+            return
+        cost("loop.battery_read")
+        v = self.power.battery_volts()
+        if LOW_BATTERY_MIN_V < v < LOOP_TIMINGS.low_battery_v:
+            self.chime.play(CHIME_LOW_BATTERY)
+            self.last_low_batt_ms = now
+            Serial.println(f"[Power] low battery {v:.2f} V")
+
+    # ---- serial shell (main.cpp:947-1071) -------------------------------------------------
+    def serial_shell(self) -> None:
+        """Consume all pending Serial bytes; handle each completed line."""
+        n = Serial.available()
+        if not n:
+            return
+        data = bytes(Serial.read() for _ in range(n))
+        for line in self.shell.feed(data):
+            self.shell_line(line)
+
+    def _save(self) -> bool:
+        for _ in range(4):
+            cost("flash.write_file")
+        return self.cfg_svc.save_all(self.runtime_cfg)
+
+    def shell_line(self, line: str) -> None:
+        """One serial command."""
+        c = parse_shell_line(line)
+        K = ShellCommandKind
+        cfg = self.runtime_cfg
+        if c.kind is K.EMPTY:
+            return
+        if c.kind is K.LIST:
+            for out in format_config_list(cfg):
+                Serial.println(out)
+        elif c.kind is K.HELP:
+            for out in help_lines():
+                Serial.println(out)
+        elif c.kind is K.SAVE:
+            Serial.println("[Config] saved" if self._save() else "[Config] save failed")
+        elif c.kind is K.RELOAD:
+            self.cfg_svc.reload(cfg)
+            self.motion.configure(cfg.motion)
+            Serial.println("[Config] reloaded")
+        elif c.kind is K.SET:
+            r = apply_set(cfg, c.key or "", c.value or "")
+            Serial.println(r.message)
+            if r.ok:
+                self.motion.configure(cfg.motion)
+                if not self._save():
+                    Serial.println("[Config] save failed")
+        elif c.kind in (K.ESPNOW_INIT, K.REGENERATE_KEY):
+            enable = c.kind is K.ESPNOW_INIT
+            dev, key = espnow_provision(cfg, current_kernel().rng("espnow.keys"), enable)
+            if not self._save():
+                Serial.println("[Config] save failed")
+                return
+            Serial.println(provisioning_line(dev, key, STA_MAC, cfg.system.espnow_channel or 1))
+            if enable:
+                delay(50)
+                esp_restart()
+        elif c.kind is K.ESPNOW_OFF:
+            espnow_off(cfg)
+            if self._save():
+                esp_restart()
+        elif c.kind is K.FLASH:
+            Serial.println("[Boot] download mode requested: restarting")
+            esp_restart()
+        elif c.kind is K.CAMERA_ON:
+            self.camera.resume()
+        elif c.kind is K.CAMERA_OFF:
+            self.camera.suspend()
+        elif c.kind is K.TEMP:
+            Serial.println(f"[Temp] {DIE_TEMP_C:.1f} C")
+        else:
+            Serial.println(f"Unknown command: {c.line} (type 'help')")
+
+
+# ---------------------------------------------------------------------- the entry
+
+
+def make_fs(fs_root: str | None) -> LittleFS:
+    """The LittleFS partition: a host directory, or (None) a board without a partition."""
+    if fs_root is None:
+        return LittleFS("/nonexistent-bugbot-littlefs", faults=FsFaults(FsFault.NO_PARTITION))
+    return LittleFS(fs_root)
+
+
+def current_firmware() -> Firmware | None:
+    """The running boot's Firmware (its services), if setup has started."""
+    return current_kernel().locals.get("firmware")
+
+
+def make_app(fixes: FirmwareFixes = FAITHFUL,
+             fs_root: str | None = None) -> Callable[[], None]:
+    """The app_main of the firmware: loopTask running setup() then loop()."""
+    fs = make_fs(fs_root)
+    box: list[Firmware | None] = [None]
+
+    def setup() -> None:
+        fw = Firmware(fixes, fs)
+        box[0] = fw
+        current_kernel().locals["firmware"] = fw
+        app.firmware = fw  # type: ignore[attr-defined]
+        fw.setup()
+
+    def loop() -> None:
+        fw = box[0]
+        assert fw is not None
+        fw.loop()
+
+    app = arduino_main(setup, loop)
+    app.firmware = None  # type: ignore[attr-defined]
+    app.fixes = fixes  # type: ignore[attr-defined]
+    return app
+
+
+__all__ = ["CameraService", "DroidChime", "Firmware", "current_firmware", "make_app", "make_fs"]

@@ -1,0 +1,1 @@
+"""Firmware utilities (lib/util): TaskUtil, AtomicFlags."""

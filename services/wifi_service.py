@@ -1,0 +1,235 @@
+"""WiFiService: Wi-Fi bring-up (STA and/or AP), the web server start, and the `net_tx` task.
+
+svc-vision.md section 8 (WiFiService.cpp:44-242). `start` = a full stop (five 100 ms sleeps)
++ 100 ms, STA if enabled with an SSID (50 ms, connect, 50 ms polls up to the timeout), AP if
+enabled (50 ms when AP-only), then TX power and the port-80 server (WebWS.begin, which starts
+async_tcp). `start_with_telemetry` also re-registers the control and vector callbacks with only
+the sleep-entry guard (dropping main.cpp's calibration guard, H6) and creates `net_tx` (12 KiB
+PSRAM, priority 2, core 1): every 5 ms, in this order, the 30 s STA reconnect check, the pose if
+due (period 1000/telemetry_rate_hz, deadlines advance by one period so a late task bursts), the
+battery text every 10 s, and WebSocket housekeeping. Nothing else is sent (no LiDAR or map).
+
+The radio is emulated: the AP always comes up unless its password has 1-7 characters (the
+driver rejects it); a station joins an SSID listed in ``k.hw["wifi_networks"]`` ({ssid:
+password}) after `STA_ASSOC_MS`, otherwise it waits out the timeout.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from emu.arduino import Serial, millis
+from emu.freertos import pdMS_TO_TICKS, vTaskDelay, vTaskDelete
+from emu.kernel import current_kernel
+from services.config.app_config import consumer_telemetry_period_ms
+from services.config.robot_config import TELEMETRY
+from services.costs import cost
+from services.net.web_ws import WS_PATH, WebWS
+from services.net.ws_text import BatteryText
+from services.util.task_util import STACK_KB, CreateTaskPSRAM
+
+TASK_NAME = "net_tx"
+TASK_STACK = STACK_KB(12)
+TASK_PRIO = 2
+TASK_CORE = 1
+STOP_STEP_MS = 100
+START_SETTLE_MS = 100
+MODE_SETTLE_MS = 50
+STA_POLL_MS = 50
+STA_ASSOC_MS = 1500  # emulation: association time when the network exists (estimate)
+TX_POWER_DBM = 15
+AP_IP = "192.168.4.1"
+STA_IP = "192.168.1.50"  # emulation: the address a joined station reports
+
+
+def _due(now: int, deadline: int) -> bool:
+    """Wrap-safe `(int32_t)(now - deadline) >= 0` on millis."""
+    return ((now - deadline) & 0xFFFFFFFF) < 0x80000000
+
+
+@dataclass
+class TelemetryStats:
+    """Test-side counters (not firmware state)."""
+
+    passes: int = 0
+    poses: int = 0
+    batteries: int = 0
+    reconnects: int = 0
+    pose_ns: list[int] = field(default_factory=list)
+
+
+class WiFiService:
+    """Wi-Fi modes, the web server start and the telemetry task."""
+
+    def __init__(self) -> None:
+        self.sta_enabled = True
+        self.ap_enabled = True
+        self.sta_ssid = ""
+        self.sta_pass = ""
+        self.wifi_sleep = False
+        self.ap_ssid = "BugBot"
+        self.ap_pass = "changeme123"
+        self.sta_timeout_ms = 15000
+        self.hostname = ""
+        self.started = False
+        self.sta_connected = False
+        self.ap_up = False
+        self.mode = "off"
+        self.task: Any = None
+        self.ws: WebWS | None = None
+        self.pose: Any = None
+        self.lidar: Any = None
+        self.motion: Any = None
+        self.power: Any = None
+        self.pose_period_ms = 1000
+        self.lidar_hz = 0
+        self.sleep_guard: Callable[[], bool] = lambda: False
+        self.stats = TelemetryStats()
+
+    # ---- configuration --------------------------------------------------------------------
+    def configure(self, sta_enabled: bool, ap_enabled: bool, sta_ssid: str, sta_pass: str,
+                  wifi_sleep: bool, ap_ssid: str, ap_pass: str, sta_timeout_ms: int) -> None:
+        """Copy the runtime Wi-Fi settings."""
+        self.sta_enabled = bool(sta_enabled)
+        self.ap_enabled = bool(ap_enabled)
+        self.sta_ssid, self.sta_pass = sta_ssid, sta_pass
+        self.wifi_sleep = bool(wifi_sleep)
+        self.ap_ssid, self.ap_pass = ap_ssid, ap_pass
+        self.sta_timeout_ms = int(sta_timeout_ms)
+
+    def set_hostname(self, name: str) -> None:
+        """Station hostname (and mDNS name)."""
+        self.hostname = name
+
+    # ---- start / stop ---------------------------------------------------------------------
+    def start(self, ws: WebWS) -> bool:
+        """Bring the radio up and start the web server; false if neither STA nor AP came up."""
+        self.ws = ws
+        self.stop()
+        vTaskDelay(pdMS_TO_TICKS(START_SETTLE_MS))
+        if not self.sta_enabled and not self.ap_enabled:
+            Serial.println("[WiFi] STA and AP both disabled")
+            return False
+        if self.sta_enabled and self.sta_ssid:
+            self.mode = "ap+sta" if self.ap_enabled else "sta"
+            vTaskDelay(pdMS_TO_TICKS(MODE_SETTLE_MS))
+            self.sta_connected = self._sta_connect()
+            Serial.println(f"[WiFi] STA '{self.sta_ssid}' "
+                           + ("connected" if self.sta_connected else "not connected (timeout)"))
+        if self.ap_enabled:
+            if not self.sta_enabled or not self.sta_ssid:
+                self.mode = "ap"
+                vTaskDelay(pdMS_TO_TICKS(MODE_SETTLE_MS))
+            self.ap_up = not (0 < len(self.ap_pass) < 8)
+            Serial.println(f"[WiFi] AP '{self.ap_ssid}' "
+                           + (f"up at {AP_IP}" if self.ap_up else "failed"))
+        if not self.sta_connected and not self.ap_up:
+            Serial.println("[WiFi] no network came up")
+            return False
+        self.started = True
+        ok = ws.begin()
+        Serial.println(f"[WiFi] web server on port 80, WebSocket {WS_PATH}")
+        return ok
+
+    def _sta_connect(self) -> bool:
+        nets = current_kernel().hw.get("wifi_networks") or {}
+        ok = nets.get(self.sta_ssid) == self.sta_pass
+        t0 = millis()
+        while True:
+            if ok and millis() - t0 >= STA_ASSOC_MS:
+                return True
+            if millis() - t0 >= self.sta_timeout_ms:
+                return False
+            vTaskDelay(pdMS_TO_TICKS(STA_POLL_MS))
+
+    def start_with_telemetry(self, ws: WebWS, pose: Any, lidar: Any, motion: Any, power: Any,
+                             pose_hz: int, lidar_hz: int) -> bool:
+        """start, then the guard-less control/vector callbacks and the net_tx task."""
+        if not self.start(ws):
+            return False
+        self.pose, self.lidar, self.motion, self.power = pose, lidar, motion, power
+        guard = self.sleep_guard
+
+        def on_control(d: int, speed: float) -> None:
+            if not guard():
+                motion.set_command(d, speed)
+
+        def on_vector(lon: float, lat: float, rot: float) -> None:
+            if not guard():  # no calibration guard here (H6)
+                motion.set_command_vec(lon, lat, rot)
+
+        ws.on_control(on_control)
+        ws.on_motion_vec(on_vector)
+        self.pose_period_ms = consumer_telemetry_period_ms(pose_hz)
+        self.lidar_hz = lidar_hz  # stored, never used
+        out: list[Any] = [None]
+        if not CreateTaskPSRAM(self._net_tx, TASK_NAME, TASK_STACK, None, TASK_PRIO, TASK_CORE,
+                               out):
+            return False
+        self.task = out[0]
+        return True
+
+    def stop(self) -> None:
+        """Delete net_tx, then STA disconnect, AP stop, driver disconnect/stop, Wi-Fi off."""
+        if self.task is not None:
+            vTaskDelete(self.task)  # plain delete of a WithCaps task: leaks its stack (H9)
+            self.task = None
+        self.started = False
+        for _ in range(5):
+            vTaskDelay(pdMS_TO_TICKS(STOP_STEP_MS))
+        self.sta_connected = False
+        self.ap_up = False
+        self.mode = "off"
+
+    def is_up(self) -> bool:
+        """Started and STA connected or AP active."""
+        return self.started and (self.sta_connected or self.ap_up)
+
+    def ip(self) -> str:
+        """STA address when connected, else the AP address."""
+        return STA_IP if self.sta_connected else AP_IP
+
+    def reconnect(self) -> None:
+        """Ask the driver to re-join (the emulated join succeeds later if the network exists)."""
+        self.stats.reconnects += 1
+        nets = current_kernel().hw.get("wifi_networks") or {}
+        self.sta_connected = nets.get(self.sta_ssid) == self.sta_pass
+
+    # ---- net_tx ---------------------------------------------------------------------------
+    def _net_tx(self, _arg: Any) -> None:
+        ws = self.ws
+        assert ws is not None
+        t = TELEMETRY
+        now = millis()
+        next_pose = now + self.pose_period_ms
+        next_batt = now + t.battery_period_ms
+        next_reconn = now + t.sta_reconnect_check_ms
+        seq = 0
+        st = self.stats
+        k = current_kernel()
+        while True:
+            now = millis()
+            st.passes += 1
+            if _due(now, next_reconn):
+                next_reconn += t.sta_reconnect_check_ms
+                if "sta" in self.mode and not self.sta_connected:
+                    self.reconnect()
+            if _due(now, next_pose):
+                cost("net_tx.pose")
+                p = self.pose.get()
+                ws.send_pose(seq, now, p.x_mm, p.y_mm, p.yaw_rad)
+                seq = (seq + 1) & 0xFFFFFFFF
+                next_pose += self.pose_period_ms
+                st.poses += 1
+                st.pose_ns.append(k.now_ns)
+            if _due(now, next_batt):
+                cost("net_tx.battery")
+                v = self.power.battery_volts() if self.power is not None else 0.0
+                ws.send_text(BatteryText(v).encode())
+                next_batt += t.battery_period_ms
+                st.batteries += 1
+            ws.poll()
+            vTaskDelay(pdMS_TO_TICKS(t.loop_ms))
+
