@@ -1,0 +1,218 @@
+"""The ``.bbtrace`` file format: record codes, word layouts and the chunked container.
+
+A trace is a stream of int64 words written in chunks so that a long run never holds more than
+one chunk in memory. Layout (all integers little-endian)::
+
+    file   := MAGIC u32:version u32:len header[len] chunk*
+    header := JSON object (UTF-8, sorted keys): {"format", "version", "meta": {...}}
+    chunk  := tag[4] u32:n u32:len u32:crc32(payload) payload[len]
+
+    tag "TABL": zlib(JSON) of the table rows new since the previous TABL (n = 0):
+                {"strings": [...],
+                 "tasks": [[name, prio, affinity, flags, boot, site, id], ...],
+                 "objects": [[kind, name], ...], "object_names": [...]}
+    tag "EVTS": zlib(int64 words), n = number of words ("EVTR": the same, uncompressed)
+    tag "EVTF": zlib(marshal version 4 of the list of EVENT field dicts of the EVTS chunk
+                just before it), n = number of dicts
+    tag "ENDT": zlib(JSON) {"end_ns", "words"}; the last chunk
+
+A TABL always precedes the EVTS chunks that use its rows; the final TABL carries
+"object_names" (every object's name at the end, after any vQueueAddToRegistry). Records name a
+task by its kernel id (ISR pseudo-tasks: -1 - core; :data:`NO_TASK` for kernel context), which
+the task table maps, per boot (START records), to the task; readers yield table indices.
+Strings and objects are numbered in order of first appearance (-1 = none), so the bytes depend
+only on the run (marshal's back-references follow object sharing, which the program
+determines). Field values are kept when they are numbers, strings, bools, None, bytes, tuples
+or lists; other objects are stored as text (``name`` if they have one).
+
+Each record in EVTS is ``code, t_ns`` followed by the words :data:`DISK` gives for the code;
+readers expand them into the records of :data:`RECORDS` (the common variants are stored
+shorter: a "ready" state has no reason or object, an API call's success is in its code, an
+exit has no spin time; a WAKE implies its task's "ready"). An ``EVENT`` takes the next dict of
+its EVTF chunk as its fields. Every payload is covered by its
+CRC, checked before it is decoded; read traces you made, not ones from strangers.
+"""
+
+from __future__ import annotations
+
+import json
+import marshal
+import struct
+import sys
+import zlib
+from array import array
+from typing import IO, Any
+
+MAGIC = b"BBTRACE\n"
+VERSION = 1
+NONE = -(1 << 63)  # an absent integer value
+NO_TASK = -(1 << 40)  # "no task" (kernel context) where a record names a task
+INT_MIN, INT_MAX = -(1 << 63) + 1, (1 << 63) - 1
+
+# record codes
+START, END, SWITCH, STATE, CREATE, DELETE, API, WAKE, CRIT, ISR, EVENT, FINDING, PRIO = range(13)
+
+#: code -> (name, fields after ``code, t_ns``)
+RECORDS: dict[int, tuple[str, tuple[str, ...]]] = {
+    START: ("start", ("boot",)),  # followed by a SWITCH per core to what it runs
+    END: ("end", ()),
+    SWITCH: ("switch", ("core", "next")),  # the previous task is the core's last SWITCH
+    STATE: ("state", ("task", "state", "reason", "obj")),
+    CREATE: ("create", ("task", "parent")),
+    DELETE: ("delete", ("task",)),
+    API: ("api", ("actor", "op", "obj", "ok", "value")),
+    WAKE: ("wake", ("waker", "obj", "task")),  # the task is ready from now (no STATE follows)
+    CRIT: ("crit", ("core", "mux", "enter", "spin_ns")),
+    ISR: ("isr", ("core", "name", "enter")),
+    EVENT: ("event", ("actor", "kind")),  # its fields: the next dict of the EVTF chunk
+    FINDING: ("finding", ("kind", "message", "task", "core", "severity")),
+    PRIO: ("prio", ("task", "prio")),
+}
+
+# task states as recorded (RUNNING and NEW are derived by readers)
+READY, BLOCKED, SUSPENDED, DELETED, RUNNING, NEW = range(6)
+
+# on-disk variants (codes 0..12 are stored as in RECORDS except STATE, API, CRIT and ISR,
+# which on disk mean: blocked, succeeded, enter, enter)
+W_READY, W_SUSPENDED, W_DELETED, W_API_FAIL, W_CRIT_EXIT, W_ISR_EXIT = range(13, 19)
+#: disk code -> (stored words after ``code, t_ns``, the logical record it expands to)
+DISK: dict[int, tuple[tuple[str, ...], str]] = {
+    **{c: (f, n) for c, (n, f) in RECORDS.items()},
+    STATE: (("task", "reason", "obj"), "state blocked"),
+    API: (("actor", "op", "obj", "value"), "api ok=1"),
+    CRIT: (("core", "mux", "spin_ns"), "crit enter=1"),
+    ISR: (("core", "name"), "isr enter=1"),
+    W_READY: (("task",), "state ready"),
+    W_SUSPENDED: (("task",), "state suspended"),
+    W_DELETED: (("task",), "state deleted"),
+    W_API_FAIL: (("actor", "op", "obj", "value"), "api ok=0"),
+    W_CRIT_EXIT: (("core", "mux"), "crit enter=0 spin_ns=0"),
+    W_ISR_EXIT: (("core", "name"), "isr enter=0"),
+}
+#: number of stored words after ``code, t_ns``, per disk code
+LENGTHS: tuple[int, ...] = tuple(len(DISK[c][0]) for c in range(len(DISK)))
+#: how the recorder stores a task_state: state name -> disk code
+STATE_DISK: dict[str, int] = {"ready": W_READY, "blocked": STATE, "suspended": W_SUSPENDED,
+                              "deleted": W_DELETED}
+STATE_NAMES: tuple[str, ...] = ("ready", "blocked", "suspended", "deleted", "running", "new")
+
+# task flags
+F_IDLE, F_ISR = 1, 2
+
+#: types an EVENT field value keeps as it is in the trace (readers turn bytes into hex and
+#: tuples into lists); others are stored as text
+FIELD_TYPES: tuple[type, ...] = (int, float, str, bool, type(None), bytes, tuple)
+
+_CHUNK = struct.Struct("<4sIII")
+_U32X2 = struct.Struct("<II")
+_BIG = sys.byteorder == "big"
+
+
+class TraceError(Exception):
+    """A trace file that cannot be read: not a trace, a newer version, truncated or corrupt."""
+
+
+def header_bytes(meta: dict[str, Any]) -> bytes:
+    """The file's magic, version and JSON header."""
+    body = json.dumps({"format": "bugbot-emu trace", "version": VERSION, "meta": meta},
+                      sort_keys=True, separators=(",", ":"), default=str).encode()
+    return MAGIC + _U32X2.pack(VERSION, len(body)) + body
+
+
+def chunk_bytes(tag: bytes, n: int, payload: bytes) -> bytes:
+    """One chunk: tag, count, length, CRC and payload."""
+    return _CHUNK.pack(tag, n, len(payload), zlib.crc32(payload)) + payload
+
+
+def words_bytes(words: list[int]) -> bytes:
+    """A list of int64 words as little-endian bytes (an EVTS payload before compression)."""
+    return struct.pack(f"<{len(words)}q", *words)
+
+
+MARSHAL_VERSION = 4
+
+
+def fields_bytes(dicts: list[dict[str, Any]]) -> bytes:
+    """A list of field dicts as an EVTF payload before compression (marshal: C speed, binary
+    floats, and loading runs no code)."""
+    return marshal.dumps(dicts, MARSHAL_VERSION)
+
+
+def decode_fields(payload: bytes) -> list[dict[str, Any]]:
+    """Decompress an EVTF payload back into its list of field dicts."""
+    try:
+        out = marshal.loads(zlib.decompress(payload))
+    except (zlib.error, ValueError, EOFError, TypeError) as e:
+        raise TraceError(f"corrupt event fields chunk: {e}") from e
+    if not isinstance(out, list):
+        raise TraceError("corrupt event fields chunk")
+    return out
+
+
+def json_bytes(obj: Any) -> bytes:
+    """A TABL/ENDT payload before compression (deterministic: fixed separators)."""
+    return json.dumps(obj, separators=(",", ":"), ensure_ascii=False).encode()
+
+
+def decode_words(payload: bytes, compressed: bool = True) -> array:
+    """Decompress an EVTS payload back into int64 words."""
+    a = array("q")
+    try:
+        a.frombytes(zlib.decompress(payload) if compressed else payload)
+    except (zlib.error, ValueError) as e:
+        raise TraceError(f"corrupt event chunk: {e}") from e
+    if _BIG:
+        a.byteswap()
+    return a
+
+
+def decode_json(payload: bytes) -> Any:
+    """Decompress and parse a TABL or ENDT payload."""
+    try:
+        return json.loads(zlib.decompress(payload).decode())
+    except (zlib.error, ValueError, UnicodeDecodeError) as e:
+        raise TraceError(f"corrupt table chunk: {e}") from e
+
+
+def read_header(f: IO[bytes]) -> dict[str, Any]:
+    """Read and check the magic, version and header; leaves ``f`` at the first chunk."""
+    magic = f.read(len(MAGIC))
+    if magic != MAGIC:
+        raise TraceError("not a bugbot-emu trace (bad magic)")
+    raw = f.read(_U32X2.size)
+    if len(raw) != _U32X2.size:
+        raise TraceError("truncated trace header")
+    version, n = _U32X2.unpack(raw)
+    if version != VERSION:
+        raise TraceError(f"trace format version {version} is not supported (this reader: "
+                         f"{VERSION})")
+    body = f.read(n)
+    if len(body) != n:
+        raise TraceError("truncated trace header")
+    try:
+        head = json.loads(body.decode())
+    except (ValueError, UnicodeDecodeError) as e:
+        raise TraceError(f"corrupt trace header: {e}") from e
+    if not isinstance(head, dict) or head.get("version") != VERSION:
+        raise TraceError("corrupt trace header")
+    return head
+
+
+def read_chunk_head(f: IO[bytes]) -> tuple[bytes, int, int, int] | None:
+    """The next chunk's (tag, n, length, crc), or None at the end of the file."""
+    raw = f.read(_CHUNK.size)
+    if not raw:
+        return None
+    if len(raw) != _CHUNK.size:
+        raise TraceError("truncated trace (partial chunk header)")
+    return _CHUNK.unpack(raw)
+
+
+def read_payload(f: IO[bytes], length: int, crc: int) -> bytes:
+    """Read a chunk payload and check its CRC."""
+    payload = f.read(length)
+    if len(payload) != length:
+        raise TraceError("truncated trace (partial chunk)")
+    if zlib.crc32(payload) != crc:
+        raise TraceError("corrupt trace (chunk checksum mismatch)")
+    return payload
