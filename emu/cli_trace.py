@@ -66,10 +66,13 @@ def register(subparsers: Any) -> None:
     """Add the ``trace`` and ``report`` subcommands."""
     p = subparsers.add_parser(
         "trace", help="run a program with tracing and write Perfetto/JSON/VCD",
-        description="Run PROGRAM (path/to/file.py[:app_main] or package.module:func) for "
-                    "--until-ms of virtual time with the trace recorder on; writes "
-                    "NAME.bbtrace and the chosen exports (Perfetto by default).")
-    p.add_argument("program", help="program spec: file.py[:func] or module:func")
+        description="Run PROGRAM (path/to/file.py[:app_main] or package.module:func, or "
+                    "'robot' for the emulated robot on --scenario) for --until-ms of virtual "
+                    "time with the trace recorder on; writes NAME.bbtrace and the chosen "
+                    "exports (Perfetto by default).")
+    p.add_argument("program", help="program spec: file.py[:func], module:func, or 'robot'")
+    p.add_argument("--scenario", metavar="FILE",
+                   help="with 'robot': a scenario TOML file (default: the built-in one)")
     p.add_argument("--until-ms", type=float, default=1000.0, help="virtual run time (ms)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out-dir", default="traces", help="directory for the files (traces/)")
@@ -118,6 +121,22 @@ def _run_program(args: argparse.Namespace, path: str) -> tuple[Any, Any]:
     return k, rec.close()
 
 
+def _run_robot(args: argparse.Namespace, path: str) -> tuple[Any, Any]:
+    """Run the assembled robot on ``--scenario`` with a recorder streaming to ``path``."""
+    from emu.assembly import build_robot
+    from emu.robot_run import load_scenario_arg
+    from emu.trace import Recorder
+    scenario = load_scenario_arg(args.scenario)
+    rec = Recorder(path, meta={"program": "robot", "scenario": scenario.name,
+                               "until_ms": args.until_ms})
+    robot = build_robot(scenario, seed=args.seed, monitors=[rec])
+    try:
+        robot.run(until_ms=args.until_ms)
+    finally:
+        robot.close()
+    return robot.kernel, rec.close()
+
+
 def cmd_trace(args: argparse.Namespace) -> int:
     """Run with tracing and write the files."""
     import emu.trace as T
@@ -131,7 +150,10 @@ def cmd_trace(args: argparse.Namespace) -> int:
     except OSError as e:
         raise CliError(f"cannot create {args.out_dir}: {e.strerror}") from None
     base = os.path.join(args.out_dir, name)
-    k, trace = _run_program(args, base + ".bbtrace")
+    if args.scenario is not None and args.program != "robot":
+        raise CliError("--scenario goes with the program 'robot'")
+    run = _run_robot if args.program == "robot" else _run_program
+    k, trace = run(args, base + ".bbtrace")
     written = [base + ".bbtrace"]
     chosen = {f: getattr(args, f) for f in EXPORTS if getattr(args, f) is not None}
     if not chosen:
