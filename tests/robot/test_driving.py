@@ -1,4 +1,4 @@
-"""Driving the assembled robot with host frames: forward, strafe, turn move the body as commanded."""
+"""Driving the assembled robot with host frames: forward, strafe and turn move the body."""
 
 from __future__ import annotations
 
