@@ -11,8 +11,8 @@ from typing import Any
 
 from emu.hooks import Monitor
 
-#: blocking reasons that are I/O waits inside an activation (Kernel.block_ns reasons)
-IO_REASONS = frozenset({"io", "i2c", "wire", "bus"})
+#: blocking reasons that are waits inside an activation (I/O and lock waits), not its start
+IO_REASONS = frozenset({"io", "i2c", "wire", "bus", "take"})
 
 
 def percentile(sorted_values: list[int], q: float) -> int:
