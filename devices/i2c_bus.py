@@ -290,7 +290,8 @@ class I2CBus:
                 self.busy_ns += dur
                 self.busy_until = end
                 k = self.kernel
-                if k is not None and k.monitors:
+                h = getattr(k, "_h", None)  # kernel hooks: any event handler? (a fake: monitors)
+                if k is not None and (h.event if h is not None else k.monitors):
                     k.event("i2c", bus=self.name, addr=addr, rw="w", nbytes=n, start_ns=start,
                             dur_ns=dur, result="ok")
                 if self.record or self.on_transaction is not None:
@@ -348,7 +349,8 @@ class I2CBus:
         self.busy_ns += dur
         self.busy_until = start + dur
         k = self.kernel
-        if k is not None and k.monitors:
+        h = getattr(k, "_h", None)  # kernel hooks: any event handler? (a fake: monitors)
+        if k is not None and (h.event if h is not None else k.monitors):
             k.event("i2c", bus=self.name, addr=addr, rw=rw, nbytes=len(data), start_ns=start,
                     dur_ns=dur, result=RESULT_NAMES[code])
         if self.record or self.on_transaction is not None:

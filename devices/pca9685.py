@@ -167,6 +167,10 @@ class PCA9685(I2CDevice):
             return
         self.outputs = new
         k = self.kernel
+        if k is not None:  # the event only matters to a monitor handling events (a fake: any)
+            h = getattr(k, "_h", None)
+            if not (h.event if h is not None else getattr(k, "monitors", True)):
+                k = None
         for ch in range(16):
             if new[ch] != old[ch]:
                 duty, level = new[ch]
@@ -194,16 +198,19 @@ class PCA9685(I2CDevice):
         full = not self._fresh
         touched: list[int] = []
         vals = self.regs.values
+        wmask = self.regs.wmask
         for v in data[1:]:
             if LED0 <= p < 0x46:
                 pwm_written = True
                 ch = (p - LED0) >> 2
                 if not touched or touched[-1] != ch:
                     touched.append(ch)
+                m = wmask[p]  # _write_reg of an LED register: regs.store(p, v), inline
+                vals[p] = (vals[p] & ~m & 0xFF) | (v & m)
             else:
                 full = True
                 pwm_written = pwm_written or ALL_LED <= p < PRE_SCALE
-            self._write_reg(p, v, t_ns)
+                self._write_reg(p, v, t_ns)
             if vals[MODE1] & AI:
                 p = next_reg(p)
         self.ptr = p

@@ -16,7 +16,6 @@ per-zone distances, with the range noise, maximum range and target status of sec
 from __future__ import annotations
 
 import functools
-
 import math
 import random
 import struct
@@ -211,6 +210,9 @@ class VL53L5CX(I2CDevice):
         self._rng = rng
         self.frames_produced = 0
         self.commands: list[tuple[str, int]] = []
+        self._res_key: Any = None   # the ZONE_CONFIG bytes that _res and _size were derived from
+        self._res = 0
+        self._size = 0
         self.power_on_reset(0)
 
     # ---- state ----------------------------------------------------------------------------
@@ -266,8 +268,13 @@ class VL53L5CX(I2CDevice):
     @property
     def resolution(self) -> int:
         """Zones from ZONE_CONFIG b0 * b1 (host order)."""
-        z = swap4(self.dci[DCI_ZONE_CONFIG])
-        return z[0] * z[1]
+        z = self.dci[DCI_ZONE_CONFIG]
+        if z is not self._res_key:  # recomputed only when the (immutable) DCI entry is replaced
+            h = swap4(z)
+            self._res_key = z if type(z) is bytes else None
+            self._res = h[0] * h[1]
+            self._size = results_layout(self._res)[1]
+        return self._res
 
     @property
     def frequency_hz(self) -> int:
@@ -530,7 +537,9 @@ class VL53L5CX(I2CDevice):
 
     # ---- ranging ----------------------------------------------------------------------------
     def _read_size(self) -> int:
-        return results_layout(self.resolution)[1]
+        if self.dci[DCI_ZONE_CONFIG] is not self._res_key:
+            self.resolution  # noqa: B018 - refreshes the cached size
+        return self._size
 
     def _start(self, t: int) -> bytes:
         cfg = swap4(self.dci.get(DCI_OUTPUT_CONFIG, bytes(8)))
@@ -624,43 +633,52 @@ class VL53L5CX(I2CDevice):
         rng = self._rng_get()
         half = (side - 1) / 2.0
         r_corner = math.hypot(half, half)
-        out: dict[str, list[int]] = {k: [0] * zones for k in
-                                     ("distance", "status", "nb_targets", "sigma", "signal",
-                                      "ambient", "spads", "reflectance")}
+        spads = [256] * zones
+        ambient = [40] * zones
+        nb_targets = [0] * zones
+        status = [0] * zones
+        distance = [0] * zones
+        sigmas = [0] * zones
+        signal = [0] * zones
+        reflectance = [0] * zones
+        out: dict[str, list[int]] = {
+            "distance": distance, "status": status, "nb_targets": nb_targets, "sigma": sigmas,
+            "signal": signal, "ambient": ambient, "spads": spads, "reflectance": reflectance}
         first = n == 1 and e.first_frame_status6 > 0.0
         meas = [0.0] * zones
+        hypot = math.hypot
+        inner, corner = e.max_range_inner_mm, e.max_range_corner_mm
+        min_range, dropout_p = e.min_range_mm, e.dropout_p
+        near_sigma, far_frac = e.near_sigma_mm, e.far_sigma_frac
         for z in range(zones):
-            d = dist[z]
-            r, c = divmod(z, side)
-            out["spads"][z] = 256
-            out["ambient"][z] = 40
             if not valid[z]:
                 continue
+            d = dist[z]
             if sig is None:
-                maxr = e.max_range_inner_mm - (e.max_range_inner_mm - e.max_range_corner_mm) \
-                    * math.hypot(r - half, c - half) / r_corner
-                if d > maxr or d < e.min_range_mm:
+                r, c = divmod(z, side)
+                maxr = inner - (inner - corner) * hypot(r - half, c - half) / r_corner
+                if d > maxr or d < min_range:
                     continue
-                if e.dropout_p and d > (1.0 - e.dropout_band) * maxr \
-                        and rng.random() < e.dropout_p:
+                if dropout_p and d > (1.0 - e.dropout_band) * maxr \
+                        and rng.random() < dropout_p:
                     continue
-                sigma = e.near_sigma_mm if d <= 200.0 else e.far_sigma_frac * d
+                sigma = near_sigma if d <= 200.0 else far_frac * d
                 dm = d + (rng.gauss(0.0, sigma) if sigma else 0.0)
             else:
                 sigma, dm = sig[z], d
             meas[z] = dm
-            out["nb_targets"][z] = 1
-            out["status"][z] = 6 if first and rng.random() < e.first_frame_status6 else 5
-            out["distance"][z] = max(-32768, min(32767, round(4.0 * dm)))
-            out["sigma"][z] = min(0xFFFF, round(128.0 * max(sigma, 1.0)))
-            out["signal"][z] = min(0xFFFFFFFF, round(2048 * 4.0e5 / max(dm, 20.0) ** 2))
-            out["reflectance"][z] = 50
+            nb_targets[z] = 1
+            status[z] = 6 if first and rng.random() < e.first_frame_status6 else 5
+            distance[z] = max(-32768, min(32767, round(4.0 * dm)))
+            sigmas[z] = min(0xFFFF, round(128.0 * max(sigma, 1.0)))
+            signal[z] = min(0xFFFFFFFF, round(2048 * 4.0e5 / max(dm, 20.0) ** 2))
+            reflectance[z] = 50
         for z in range(zones):
-            if out["status"][z] != 5:
+            if status[z] != 5:
                 continue
             if edge is not None:
                 if edge[z]:
-                    out["status"][z] = 9
+                    status[z] = 9
                 continue
             if not e.edge_status9:
                 continue
@@ -669,7 +687,7 @@ class VL53L5CX(I2CDevice):
                 if 0 <= rr < side and 0 <= cc < side:
                     m = meas[rr * side + cc]
                     if m and abs(m - meas[z]) > 0.3 * meas[z]:
-                        out["status"][z] = 9
+                        status[z] = 9
                         break
         return out
 

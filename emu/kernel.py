@@ -25,6 +25,8 @@ from emu.choice import Strategy
 from emu.errors import Finding, FreeRTOSError, StopRun, TaskKilled
 from emu.hooks import HookTable
 
+_heappush = heapq.heappush
+
 NS_PER_TICK = 1_000_000
 configTICK_RATE_HZ = 1000
 configMAX_PRIORITIES = 25
@@ -310,9 +312,9 @@ class Kernel:
         fn(*args)
 
     def _at(self, t_ns: int, fn: Callable, *args: Any) -> list:
-        self._seq += 1
-        ev = [t_ns, self._seq, fn, args, True]
-        heapq.heappush(self._heap, ev)
+        seq = self._seq = self._seq + 1
+        ev = [t_ns, seq, fn, args, True]
+        _heappush(self._heap, ev)
         return ev
 
     # ------------------------------------------------------------------ choice points
@@ -334,17 +336,22 @@ class Kernel:
 
     def sched_point(self) -> None:
         """A scheduling point (every kernel API call, every shared access)."""
-        self.n_sched_points += 1
-        if self.now_ns == self._sp_instant:
-            self._sp_same += 1
-            if self._sp_same > self.livelock_limit:
+        n = self.n_sched_points + 1
+        self.n_sched_points = n
+        now = self.now_ns
+        if now == self._sp_instant:
+            same = self._sp_same + 1
+            self._sp_same = same
+            if same > self.livelock_limit:
                 self._livelock()
         else:
-            self._sp_instant = self.now_ns
+            self._sp_instant = now
             self._sp_same = 0
-        if self._mon:
-            for hook in self._h.sched_point:
-                hook(self.now_ns, self.actor, self.n_sched_points)
+        hooks = self._h.sched_point
+        if hooks:
+            a = self.actor
+            for hook in hooks:
+                hook(now, a, n)
         s = self._strategy
         if s is None or self._isr_core is not None or self._cur is None:
             return
@@ -580,11 +587,14 @@ class Kernel:
         prev = core.current
         core.current = t
         t.state = RUNNING
-        t.core = core.id
-        t.last_core = core.id
-        if t.is_idle:
+        cid = core.id
+        t.core = cid
+        t.last_core = cid
+        now = self.now_ns
+        idle = t.is_idle
+        if idle:
             core.runnable = False
-            core.idle_since = self.now_ns
+            core.idle_since = now
         elif t.cost_left:
             core.runnable = False
             self._start_cost(t)
@@ -592,12 +602,21 @@ class Kernel:
             core.runnable = False
         else:
             core.runnable = True
-        self._hash = hash((self._hash, self.now_ns, core.id, t.id))
-        if self._mon and prev is not t:
-            for hook in self._h.switch:
-                hook(self.now_ns, core.id, prev, t)
-        if not t.is_idle and len(self.ready[t.prio]) > 1:
-            self._check_rr(core)
+        self._hash = hash((self._hash, now, cid, t.id))
+        if prev is not t:
+            hooks = self._h.switch
+            if hooks:
+                for hook in hooks:
+                    hook(now, cid, prev, t)
+        if not idle:
+            dq = self.ready[t.prio]
+            if len(dq) > 1:  # _check_rr, inline
+                ev = core.tick_ev
+                if ev is None or ev[2] is None:
+                    for o in dq:
+                        if o.state == READY and (o.affinity is None or o.affinity == cid):
+                            self._arm_rr_tick(core)
+                            break
 
     def _undispatch(self, core: Core) -> None:
         t = core.current
@@ -639,9 +658,12 @@ class Kernel:
     def _make_ready(self, t: Task, waker_core: int | None = None) -> None:
         """Put ``t`` in its ready list and apply ESP-IDF's preemption rules."""
         t.state = READY
-        self._add_ready(t)
-        if self._mon:
-            for hook in self._h.task_state:
+        prio = t.prio
+        self.ready[prio].append(t)
+        self._mask |= 1 << prio
+        hooks = self._h.task_state
+        if hooks:
+            for hook in hooks:
                 hook(self.now_ns, t, READY, None, None)
         self._preempt_for(t, waker_core)
 
@@ -654,16 +676,19 @@ class Kernel:
             else:
                 waker_core = 0
         order = (waker_core, 1 - waker_core)
+        aff = t.affinity
+        cores = self.cores
         for cid in order:
-            if t.affinity is not None and t.affinity != cid:
+            if aff is not None and aff != cid:
                 continue
-            cur = self.cores[cid].current
+            core = cores[cid]
+            cur = core.current
             if t.prio > cur.prio or cur.is_idle:
-                self._yield_core(self.cores[cid], t)
+                self._yield_core(core, t)
                 return
         for cid in order:
-            if t.affinity is None or t.affinity == cid:
-                self._check_rr(self.cores[cid])
+            if aff is None or aff == cid:
+                self._check_rr(cores[cid])
 
     def _yield_core(self, core: Core, woken: Task | None = None) -> None:
         """Make ``core`` reselect: now if it is not executing code, else at the next chance.
@@ -691,8 +716,11 @@ class Kernel:
         t = self._cur
         if t is None or self._isr_core is not None:
             return
-        core = self.cores[t.core] if t.core is not None else None
-        if core is None or not core.yield_pending or not self._can_preempt(core):
+        cid = t.core
+        if cid is None:
+            return
+        core = self.cores[cid]
+        if not core.yield_pending or core.crit or core.sched_suspended or core.in_isr:
             return
         core.yield_pending = False
         self._undispatch(core)
@@ -711,12 +739,16 @@ class Kernel:
         if self._dying:
             raise TaskKilled()
         me = self._cur
-        nxt = None if (self._stop or self._restart_pending) else self._pick_runnable()
-        if nxt is None:
+        c0, c1 = self.cores
+        if self._stop or self._restart_pending or not (c0.runnable or c1.runnable):
             self._sched.switch()
-        elif nxt is not me:
-            self._cur = nxt
-            nxt.glet.switch(nxt)
+        else:
+            nxt = self._pick_runnable()
+            if nxt is None:
+                self._sched.switch()
+            elif nxt is not me:
+                self._cur = nxt
+                nxt.glet.switch(nxt)
         if self._dying or (me is not None and me.state == DELETED):
             raise TaskKilled()
 
@@ -758,6 +790,11 @@ class Kernel:
                 break
         else:
             return
+        self._arm_rr_tick(core)
+
+    def _arm_rr_tick(self, core: Core) -> None:
+        """Schedule ``core``'s next tick (a round-robin point)."""
+        cid = core.id
         period = NS_PER_TICK
         phase = self.tick_phase_ns if cid == 1 else 0
         n = (self.now_ns - phase) // period + 1
@@ -804,29 +841,31 @@ class Kernel:
         core = self.cores[t.core]
         core.runnable = False  # a task running Python code has no cost segment in flight
         t.core = None
-        dq = self.ready[t.prio]
+        prio = t.prio
+        dq = self.ready[prio]
         dq.remove(t)
         if not dq:
-            self._mask &= ~(1 << t.prio)
+            self._mask &= ~(1 << prio)
         t.state = BLOCKED
         t.wait_obj = obj
         t.wait_reason = reason
         t.wake_result = None
-        t.wake_gen += 1
+        gen = t.wake_gen = t.wake_gen + 1
+        now = self.now_ns
         if ticks >= portMAX_DELAY:
             t.forever = True
             self._n_active -= 1
         elif ticks <= 0:
             t.forever = False
-            self._at(self.now_ns, self._timeout, t, t.wake_gen)
+            self._at(now, self._timeout, t, gen)
         else:
             t.forever = False
-            wake_tick = self.now_ns // NS_PER_TICK + int(ticks)
-            self._at(wake_tick * NS_PER_TICK, self._timeout, t, t.wake_gen)
-        if self._mon:
-            for hook in self._h.task_state:
-                hook(self.now_ns, t, BLOCKED, reason, obj)
-        self._reschedule(core)
+            self._at((now // NS_PER_TICK + int(ticks)) * NS_PER_TICK, self._timeout, t, gen)
+        hooks = self._h.task_state
+        if hooks:
+            for hook in hooks:
+                hook(now, t, BLOCKED, reason, obj)
+        self._dispatch(core, self._select(core))
         self._switch_out()
         return t.wake_result
 
@@ -903,12 +942,17 @@ class Kernel:
             c0.pended_wakes.append(t)  # the tick is held off; processed when core 0 allows it
             return
         obj = t.wait_obj
-        if obj is not None and hasattr(obj, "_unwait"):
+        if obj is None:
+            t.wake_result = None
+            t.wake_gen += 1
+            self._make_ready(t, 0)
+            return
+        if hasattr(obj, "_unwait"):
             obj._unwait(t)
         t.wait_obj = None
         t.wake_result = None
         t.wake_gen += 1
-        if obj is not None and hasattr(obj, "_after_timeout"):
+        if hasattr(obj, "_after_timeout"):
             obj._after_timeout(t)
         self._make_ready(t, 0)
 
@@ -962,11 +1006,24 @@ class Kernel:
         t = self._cur
         if t is None:
             raise FreeRTOSError("cpu cost outside a task")
-        core = self.cores[t.core]
+        ns = int(ns)
+        cid = t.core
+        end = self.now_ns + ns
+        heap = self._heap
+        if (not heap or heap[0][0] > end) and not self.cores[1 - cid].runnable \
+                and (self._until is None or end <= self._until) \
+                and not (self._stop or self._restart_pending):
+            # nothing can happen before the segment ends (no event, the other core idle): the
+            # core just runs it; no switch, no hash or monitor event, as on the slow path
+            self.now_ns = end
+            self._last_instant = end  # what the scheduler's pick at ``end`` would record
+            self._same_instant = 0
+            return
+        core = self.cores[cid]
         t.cost_deadline = deadline
-        t.cost_left = int(ns)
+        t.cost_left = ns
         if deadline:
-            t.cost_end = self.now_ns + int(ns)
+            t.cost_end = end
         self._start_cost(t)
         core.runnable = False
         self._switch_out()
@@ -1182,16 +1239,18 @@ class Kernel:
 
     def event(self, kind: str, **fields: Any) -> None:
         """A device, bus or user event for the monitors and the trace."""
-        if self._mon:
+        hooks = self._h.event
+        if hooks:
             a = self.actor
-            for hook in self._h.event:
+            for hook in hooks:
                 hook(self.now_ns, a, kind, fields)
 
     def access(self, cell: Any, write: bool, site: str) -> None:
         """An instrumented shared access: a scheduling point, reported to the monitors."""
-        if self._mon:
+        hooks = self._h.access
+        if hooks:
             a = self.actor
-            for hook in self._h.access:
+            for hook in hooks:
                 hook(self.now_ns, a, cell, write, site)
         self.sched_point()
 

@@ -24,8 +24,12 @@ class WaitList:
 
     def add(self, t: Task) -> None:
         ts = self.tasks
+        if not ts:
+            ts.append(t)
+            return
         i = len(ts)
-        while i > 0 and ts[i - 1].prio < t.prio:
+        prio = t.prio
+        while i > 0 and ts[i - 1].prio < prio:
             i -= 1
         ts.insert(i, t)
 
@@ -69,16 +73,18 @@ class KObject:
 
     def _api(self, op: str, ok: bool, value: Any = None) -> None:
         k = self.k
-        if k._mon:
+        hooks = k._h.api
+        if hooks:
             a = k.actor
-            for hook in k._h.api:
+            for hook in hooks:
                 hook(k.now_ns, a, op, self, ok, value)
 
     def _sync(self, release: bool) -> None:
         k = self.k
-        if k._mon:
+        hooks = k._h.sync
+        if hooks:
             a = k.actor
-            for hook in k._h.sync:
+            for hook in hooks:
                 hook(k.now_ns, a, self, release)
 
 
@@ -95,6 +101,7 @@ class Semaphore(KObject):
         self.recursion = 0
         self.takers = WaitList()
         self.is_mutex = kind in ("mutex", "recursive_mutex")
+        self._is_recursive = kind == "recursive_mutex"
 
     def _unwait(self, t: Task) -> None:
         self.takers.remove(t)
@@ -129,9 +136,12 @@ class Semaphore(KObject):
                 if self.k._mon:
                     self._api("take", True, self.recursion)
                 return True
-        elif self.kind == "recursive_mutex":
+        elif self._is_recursive:
             k._misuse(f"xSemaphoreTake on recursive {self.describe()}: use "
                       f"xSemaphoreTakeRecursive")
+        if self.count > 0:  # uncontended: the first pass of the loop below
+            self._acquire(me)
+            return True
         deadline = None
         while True:
             if self.count > 0:
@@ -163,7 +173,6 @@ class Semaphore(KObject):
                 me.held.append(self)
         if self.k._mon:
             self._api("take", True, self.count)
-        if self.k._mon:
             self._sync(False)
 
     def give(self, recursive: bool = False, from_isr: bool = False) -> bool:
@@ -173,15 +182,15 @@ class Semaphore(KObject):
         if self.deleted:
             self._alive("xSemaphoreGive")
         if self.is_mutex:
-            me = k.actor
             if k._isr_core is not None:
                 k._misuse(f"xSemaphoreGive on {self.describe()} from an ISR (mutexes are not "
                           f"ISR-safe)")
+            me = k._cur  # k.actor outside an ISR
             if self.holder is not me:
                 who = self.holder.name if self.holder is not None else "nobody"
                 k._misuse(f"task '{me.name if me else '?'}' gives {self.describe()} held by "
                           f"{who}")
-            if recursive != (self.kind == "recursive_mutex"):
+            if recursive != self._is_recursive:
                 k._misuse(f"{'xSemaphoreGiveRecursive' if recursive else 'xSemaphoreGive'} "
                           f"on {self.describe()}")
             self.recursion -= 1
@@ -197,16 +206,19 @@ class Semaphore(KObject):
             if self.k._mon:
                 self._api("give", False, self.count)
             return False
-        if self.k._mon:
+        if k._mon:
             self._sync(True)
-        self.count += 1
-        if self.k._mon:
+            self.count += 1
             self._api("give", True, self.count)
-        w = self.takers.pop()
-        if w is not None:
-            k.wake(w, True, self)  # it retries the take when it runs, as in FreeRTOS
+        else:
+            self.count += 1
+        takers = self.takers.tasks
+        if takers:
+            k.wake(takers.pop(0), True, self)  # it retries the take when it runs, as in FreeRTOS
         if not from_isr:
-            k._maybe_yield()
+            me = k._cur
+            if me is not None and me.core is not None and k.cores[me.core].yield_pending:
+                k._maybe_yield()  # (it returns at once unless a yield is pending)
         return True
 
     def delete(self) -> None:

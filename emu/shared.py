@@ -48,6 +48,12 @@ def site_of(depth: int) -> str:
     return _site(sys._getframe(depth + 1))
 
 
+def _caller_site_if_watched() -> str:
+    """The site two frames up when a monitor watches accesses, else "" (no frame walk)."""
+    k = _kernel_mod._current
+    return _site(sys._getframe(2)) if k is not None and k._h.access else ""
+
+
 class Shared(Generic[T]):
     """One instrumented shared variable: ``get()`` is a load, ``set(v)`` a store."""
 
@@ -61,14 +67,14 @@ class Shared(Generic[T]):
         """Load the value (a scheduling point, reported as a read at the caller's line)."""
         k = _kernel_mod._current
         if k is not None:
-            k.access(self, False, _site(sys._getframe(1)) if k._mon else "")
+            k.access(self, False, _site(sys._getframe(1)) if k._h.access else "")
         return self._value
 
     def set(self, value: T) -> None:
         """Store ``value`` (a scheduling point, reported as a write at the caller's line)."""
         k = _kernel_mod._current
         if k is not None:
-            k.access(self, True, _site(sys._getframe(1)) if k._mon else "")
+            k.access(self, True, _site(sys._getframe(1)) if k._h.access else "")
         self._value = value
 
     def peek(self) -> T:
@@ -126,14 +132,14 @@ class shared_field(Generic[T]):  # noqa: N801 - reads like a declaration, as dat
         c = obj.__dict__.get(self.attr) or self.cell(obj)
         k = _kernel_mod._current
         if k is not None:
-            k.access(c, False, _site(sys._getframe(1)) if k._mon else "")
+            k.access(c, False, _site(sys._getframe(1)) if k._h.access else "")
         return c._value
 
     def __set__(self, obj: Any, value: T) -> None:
         c = obj.__dict__.get(self.attr) or self.cell(obj)
         k = _kernel_mod._current
         if k is not None:
-            k.access(c, True, _site(sys._getframe(1)) if k._mon else "")
+            k.access(c, True, _site(sys._getframe(1)) if k._h.access else "")
         c._value = value
 
 
@@ -148,33 +154,45 @@ class SharedStruct:
 
     __slots__ = ("_name", "_cells")
 
+    def __new__(cls, *args: Any, **fields: Any) -> SharedStruct:
+        """An instance of a subclass with a field descriptor per field name (no __getattr__)."""
+        if cls in _GENERATED:  # copy/pickle reconstruct: already the generated class
+            return object.__new__(cls)
+        return object.__new__(_struct_class(cls, tuple(fields)))
+
     def __init__(self, name: str, **fields: Any) -> None:
         object.__setattr__(self, "_name", name)
         object.__setattr__(self, "_cells",
                            {f: Shared(f"{name}.{f}", v) for f, v in fields.items()})
 
-    def __getattr__(self, field: str) -> Any:
+    def __getattr__(self, field: str) -> Any:  # fields without a descriptor (see _FieldLoad)
         try:
             c = self._cells[field]
         except KeyError:
             raise AttributeError(f"struct {self._name!r} has no field {field!r}") from None
-        return c._load(site_of(1))
+        k = _kernel_mod._current
+        if k is not None:
+            k.access(c, False, _site(sys._getframe(1)) if k._h.access else "")
+        return c._value
 
     def __setattr__(self, field: str, value: Any) -> None:
         try:
             c = self._cells[field]
         except KeyError:
             raise AttributeError(f"struct {self._name!r} has no field {field!r}") from None
-        c._store(value, site_of(1))
+        k = _kernel_mod._current
+        if k is not None:
+            k.access(c, True, _site(sys._getframe(1)) if k._h.access else "")
+        c._value = value
 
     def snapshot(self) -> dict[str, Any]:
         """Read every field in order (one access each, attributed to the caller's line)."""
-        site = site_of(1)
+        site = _caller_site_if_watched()
         return {f: c._load(site) for f, c in self._cells.items()}
 
     def update(self, **values: Any) -> None:
         """Write the given fields in declaration order (one access each, at the caller's line)."""
-        site = site_of(1)
+        site = _caller_site_if_watched()
         for f, c in self._cells.items():
             if f in values:
                 c._store(values[f], site)
@@ -192,3 +210,39 @@ class SharedStruct:
 
     def __repr__(self) -> str:
         return f"SharedStruct({self._name!r}, {self.peek()!r})"
+
+
+class _FieldLoad:
+    """A struct field's load, found by the class lookup (``__getattr__`` costs an exception)."""
+
+    __slots__ = ("field",)
+
+    def __init__(self, field: str) -> None:
+        self.field = field
+
+    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
+        if obj is None:
+            return self
+        c = obj._cells[self.field]
+        k = _kernel_mod._current
+        if k is not None:
+            k.access(c, False, _site(sys._getframe(1)) if k._h.access else "")
+        return c._value
+
+
+_STRUCT_CLASSES: dict[tuple[type, tuple[str, ...]], type] = {}
+_GENERATED: set[type] = set()
+
+
+def _struct_class(base: type, fields: tuple[str, ...]) -> type:
+    """The subclass of ``base`` (named as it) with a load descriptor per field (cached)."""
+    cls = _STRUCT_CLASSES.get((base, fields))
+    if cls is None:
+        ns: dict[str, Any] = {"__slots__": (), "__module__": base.__module__,
+                              "__qualname__": base.__qualname__}
+        for f in fields:
+            if not hasattr(base, f):  # a field named like a method stays behind the method
+                ns[f] = _FieldLoad(f)
+        cls = _STRUCT_CLASSES[(base, fields)] = type(base.__name__, (base,), ns)
+        _GENERATED.add(cls)
+    return cls

@@ -26,7 +26,8 @@ from __future__ import annotations
 from typing import Any
 
 from emu import freertos as _rt
-from emu.kernel import current_kernel
+from emu import kernel as _kernel_mod
+from emu.kernel import current_kernel, portMAX_DELAY
 
 I2C_BUFFER_LENGTH = 128
 DEFAULT_SDA = 5          # XIAO ESP32-S3 variant pins
@@ -71,16 +72,15 @@ class TwoWire:
         self._cached: _WireState | None = None
 
     # ---- state ----------------------------------------------------------------------------
+    # Every Wire call starts here, so the common case (same boot as the last call) is a
+    # module-global read and one identity test; the lookup and creation are in _st_slow (at
+    # the end of the class, which keeps the HAL lock's creation site, and name, unchanged).
     def _st(self) -> _WireState:
-        k = current_kernel()
-        loc = k.locals
-        if loc is self._loc:
+        """This boot's state."""
+        k = _kernel_mod._current
+        if k is not None and k.locals is self._loc:
             return self._cached  # type: ignore[return-value]
-        st = loc.get(self._key)
-        if st is None:
-            st = loc[self._key] = _WireState(k)
-        self._loc, self._cached = loc, st
-        return st
+        return self._st_slow()
 
     def _log(self, msg: str) -> None:
         current_kernel().event("wire_log", bus=self._hw, msg=msg)
@@ -162,7 +162,8 @@ class TwoWire:
                 self._log("Unfinished Repeated Start transaction! Expected requestFrom, not "
                           "beginTransmission! Clearing...")
                 _rt.xSemaphoreGive(st.lock)
-            if st.lock is None or _rt.xSemaphoreTake(st.lock, _rt.portMAX_DELAY) != _rt.pdTRUE:
+            lock = st.lock
+            if lock is None or not lock.take(portMAX_DELAY):  # xSemaphoreTake
                 self._log("could not acquire lock")
                 return
         st.non_stop = False
@@ -195,7 +196,7 @@ class TwoWire:
             return 0
         code = self._transfer(st, st.tx_addr, bytes(st.tx), 0)[0]
         if self.hal_locks and st.lock is not None:
-            _rt.xSemaphoreGive(st.lock)
+            st.lock.give()  # xSemaphoreGive
         return code
 
     # ---- controller reads --------------------------------------------------------------------
@@ -210,7 +211,7 @@ class TwoWire:
         if self.hal_locks:
             held = st.non_stop and st.non_stop_task is st.k.current_task
             if not held and (st.lock is None
-                             or _rt.xSemaphoreTake(st.lock, _rt.portMAX_DELAY) != _rt.pdTRUE):
+                             or not st.lock.take(portMAX_DELAY)):  # xSemaphoreTake
                 self._log("could not acquire lock")
                 return 0
         else:
@@ -226,7 +227,7 @@ class TwoWire:
         st.rx = data if code == 0 else b""
         st.rx_idx = 0
         if self.hal_locks and st.lock is not None:
-            _rt.xSemaphoreGive(st.lock)
+            st.lock.give()  # xSemaphoreGive
         return len(st.rx)
 
     def available(self) -> int:
@@ -282,6 +283,16 @@ class TwoWire:
         if code == 3 and self.esp_idf_codes:
             code = 2
         return code, data
+
+    def _st_slow(self) -> _WireState:
+        """The state of this boot (created on first use), cached for :meth:`_st`."""
+        k = current_kernel()
+        loc = k.locals
+        st = loc.get(self._key)
+        if st is None:
+            st = loc[self._key] = _WireState(k)
+        self._loc, self._cached = loc, st
+        return st
 
 
 Wire = TwoWire(0)
