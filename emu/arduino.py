@@ -33,11 +33,11 @@ ADC_MAX_MV = 3100
 
 def millis() -> int:
     """Milliseconds since boot (esp_timer based: µs-accurate, not tick-quantised)."""
-    return current_kernel().now_ns // 1_000_000
+    return current_kernel().uptime_ns // 1_000_000
 
 
 def micros() -> int:
-    return current_kernel().now_ns // 1_000
+    return current_kernel().uptime_ns // 1_000
 
 
 def delay(ms: int) -> None:

@@ -209,6 +209,7 @@ class Kernel:
         self.choice_log: list[tuple[int, str, int]] = []
         self.failed: Finding | None = None
         self.serial_in: deque[int] = deque()
+        self.boot_ns = 0
         self._booted = False
         self._until: int | None = None
         self._stop = False
@@ -281,8 +282,17 @@ class Kernel:
 
     @property
     def tick_count(self) -> int:
-        """Core 0's tick count (1 kHz)."""
-        return (self.now_ns // NS_PER_TICK) & 0xFFFFFFFF
+        """Core 0's tick count (1 kHz, from 0 at each boot, 32 bits as TickType_t)."""
+        return ((self.now_ns - self.boot_ns) // NS_PER_TICK) & 0xFFFFFFFF
+
+    def tick_now(self) -> int:
+        """Ticks since this boot, unwrapped (for timeout arithmetic)."""
+        return (self.now_ns - self.boot_ns) // NS_PER_TICK
+
+    @property
+    def uptime_ns(self) -> int:
+        """Virtual time since this boot (what millis(), micros() and esp_timer count)."""
+        return self.now_ns - self.boot_ns
 
     def rng(self, name: str) -> random.Random:
         """A deterministic random stream per (seed, name)."""
@@ -796,7 +806,7 @@ class Kernel:
         """Schedule ``core``'s next tick (a round-robin point)."""
         cid = core.id
         period = NS_PER_TICK
-        phase = self.tick_phase_ns if cid == 1 else 0
+        phase = self.boot_ns + (self.tick_phase_ns if cid == 1 else 0)
         n = (self.now_ns - phase) // period + 1
         core.tick_ev = self._at(n * period + phase, self._tick, core)
 
@@ -860,7 +870,9 @@ class Kernel:
             self._at(now, self._timeout, t, gen)
         else:
             t.forever = False
-            self._at((now // NS_PER_TICK + int(ticks)) * NS_PER_TICK, self._timeout, t, gen)
+            b = self.boot_ns  # ticks count from the boot
+            self._at(((now - b) // NS_PER_TICK + int(ticks)) * NS_PER_TICK + b, self._timeout,
+                     t, gen)
         hooks = self._h.task_state
         if hooks:
             for hook in hooks:
@@ -1292,6 +1304,7 @@ class Kernel:
         self.serial_write_line("ets Jun  8 2016 00:22:57")
         self.serial_write_line("rst:0xc (RTC_SW_CPU_RST),boot:0x8 (SPI_FAST_FLASH_BOOT)")
         self._reset_machine()
+        self.boot_ns = self.now_ns  # the new boot's time zero: ticks, millis and esp_timer
         self._boot(self.now_ns + self.boot_time_ns)
 
     def _kill_all(self) -> None:

@@ -154,7 +154,7 @@ class Semaphore(KObject):
                     self._api("take", False, self.count)
                 return False
             if deadline is None:
-                deadline = k.now_ns // 1_000_000 + ticks
+                deadline = k.tick_now() + ticks
             if self.is_mutex and self.holder is me:
                 k._misuse(f"task '{me.name}' takes {self.describe()} it already holds "
                           f"(deadlock: FreeRTOS mutexes are not recursive)")
@@ -238,7 +238,7 @@ def remaining(k: Kernel, ticks: int, deadline: int | None) -> int:
         return portMAX_DELAY
     if deadline is None:
         return ticks
-    return max(0, deadline - k.now_ns // 1_000_000)
+    return max(0, deadline - k.tick_now())
 
 
 def copy_item(item: Any, item_size: int, where: str, k: Kernel) -> Any:
@@ -292,7 +292,7 @@ class Queue(KObject):
                     self._api("send", False, len(self.items))
                 return False
             if deadline is None:
-                deadline = k.now_ns // 1_000_000 + ticks
+                deadline = k.tick_now() + ticks
             me = k._check_may_block("xQueueSend")
             self.senders.add(me)
             k.block("send", self, left)
@@ -348,7 +348,7 @@ class Queue(KObject):
                     self._api("peek" if peek else "receive", False, 0)
                 return False, None
             if deadline is None:
-                deadline = k.now_ns // 1_000_000 + ticks
+                deadline = k.tick_now() + ticks
             me = k._check_may_block("xQueueReceive")
             self.receivers.add(me)
             k.block("receive", self, left)

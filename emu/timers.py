@@ -299,7 +299,7 @@ def esp_timer_is_active(timer: EspTimer) -> bool:
 
 def esp_timer_get_time() -> int:
     """Microseconds since boot."""
-    return current_kernel().now_ns // 1000
+    return current_kernel().uptime_ns // 1000
 
 
 def ticks_to_ns(ticks: int) -> int:

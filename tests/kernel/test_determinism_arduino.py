@@ -160,7 +160,9 @@ def test_esp_restart_restarts_the_app_and_keeps_devices():
 
     def app_main():
         k = current_kernel()
-        boots.append((k.boot_count, k.now_ns, k.hw["dev"]["value"]))
+        cpu_us(300)
+        boots.append((k.boot_count, k.now_ns, k.hw["dev"]["value"], millis(), micros(),
+                      xTaskGetTickCount()))
         k.hw["dev"]["value"] += 1
         if k.boot_count < 2:
             vTaskDelay(pdMS_TO_TICKS(10))
@@ -170,8 +172,17 @@ def test_esp_restart_restarts_the_app_and_keeps_devices():
     k = Kernel()
     k.hw["dev"] = {"value": 0}
     k.run(app_main, until_ms=100)
-    assert boots == [(0, 0, 0), (1, 10_000_000, 1), (2, 20_000_000, 2)]
+    # the chip's clocks start again at each boot; the devices keep their state
+    assert boots == [(0, 300_000, 0, 0, 300, 0), (1, 10_300_000, 1, 0, 300, 0),
+                     (2, 20_300_000, 2, 0, 300, 0)]
     assert "rst:0xc (RTC_SW_CPU_RST),boot:0x8 (SPI_FAST_FLASH_BOOT)" in k.log
+    # with a boot time, the app starts 0.25 ms after the restart; ticks count from the restart
+    boots.clear()
+    k = Kernel(boot_time_ms=0.25)
+    k.hw["dev"] = {"value": 0}
+    k.run(app_main, until_ms=100)
+    assert boots == [(0, 300_000, 0, 0, 300, 0), (1, 10_550_000, 1, 0, 550, 0),
+                     (2, 20_550_000, 2, 0, 550, 0)]
 
 
 def test_pause_and_continue_a_run():
