@@ -54,9 +54,10 @@ def load_scenario_arg(path: str | None) -> Any:
         raise CliError(f"bad scenario {path}: {e}") from e
 
 
-def run_robot(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
+def run_robot(args: argparse.Namespace, out: TextIO | None = None) -> int:
     from emu.assembly import build_robot
 
+    out = sys.stdout if out is None else out
     scenario = load_scenario_arg(args.scenario)
     fixes = parse_fixes(args.fix)
     if args.seed is not None and args.seed < 0:

@@ -10,17 +10,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from emu.hooks import Monitor
+from emu.trace.stats import percentile
 
 #: blocking reasons that are waits inside an activation (I/O and lock waits), not its start
 IO_REASONS = frozenset({"io", "i2c", "wire", "bus", "take"})
-
-
-def percentile(sorted_values: list[int], q: float) -> int:
-    """The q-quantile (0..1) of an ascending list, nearest-rank."""
-    if not sorted_values:
-        return 0
-    i = min(len(sorted_values) - 1, max(0, round(q * (len(sorted_values) - 1))))
-    return sorted_values[i]
 
 
 @dataclass
@@ -105,14 +98,15 @@ class RunSummary(Monitor):
         for st in self.tasks.values():
             acts = st.activations
             gaps = sorted(b - a for a, b in zip(acts, acts[1:], strict=False))
-            p50 = percentile(gaps, 0.5)
+            p50 = percentile(gaps, 50) if gaps else 0
+            p99 = percentile(gaps, 99) if gaps else 0
             rows.append({
                 "task": st.name, "core": "-" if st.core is None else st.core, "prio": st.prio,
                 "activations": len(acts),
                 "rate_hz": len(acts) / (duration_ns / 1e9) if duration_ns else 0.0,
-                "period_p50_ms": p50 / 1e6, "period_p99_ms": percentile(gaps, 0.99) / 1e6,
+                "period_p50_ms": p50 / 1e6, "period_p99_ms": p99 / 1e6,
                 "period_max_ms": (gaps[-1] if gaps else 0) / 1e6,
-                "jitter_ms": (percentile(gaps, 0.99) - p50) / 1e6 if gaps else 0.0,
+                "jitter_ms": (p99 - p50) / 1e6,
                 "overruns": st.overruns, "cpu_pct": 100.0 * st.cpu_ns / duration_ns
                 if duration_ns else 0.0,
             })
