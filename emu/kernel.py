@@ -197,6 +197,7 @@ class Kernel:
         self.boot_time_ns = int(boot_time_ms * 1e6)
         self._mon: tuple = tuple(monitors)
         self._h = HookTable(self._mon)
+        self._sp_plain = not self._h.sched_point and self._strategy is None
         self.now_ns = 0
         self.findings: list[Finding] = []
         self.log: list[str] = []
@@ -261,6 +262,7 @@ class Kernel:
         """Attach a monitor (see :mod:`emu.hooks`) to this kernel."""
         self._mon = self._mon + (monitor,)
         self._h = HookTable(self._mon)
+        self._sp_plain = not self._h.sched_point and self._strategy is None
         if _current is self and hasattr(monitor, "on_start"):
             monitor.on_start(self)
 
@@ -348,6 +350,10 @@ class Kernel:
         """A scheduling point (every kernel API call, every shared access)."""
         n = self.n_sched_points + 1
         self.n_sched_points = n
+        if self._sp_plain:  # no strategy and nobody watching: only the livelock guard
+            if not n & 1023:
+                self._livelock_sample()
+            return
         now = self.now_ns
         if now == self._sp_instant:
             same = self._sp_same + 1
@@ -371,6 +377,17 @@ class Kernel:
         d = self.choose("delay", s.max_delay_us + 1, task)
         if d:
             self.cpu_ns(d * 1000)
+
+    def _livelock_sample(self) -> None:
+        """The livelock guard of the plain path, sampled every 1024 scheduling points."""
+        now = self.now_ns
+        if now == self._sp_instant:
+            self._sp_same += 1024
+            if self._sp_same > self.livelock_limit:
+                self._livelock()
+        else:
+            self._sp_instant = now
+            self._sp_same = 0
 
     def _livelock(self) -> None:
         t = self.actor
