@@ -2,8 +2,8 @@
 
     python -m bench.devices_bench [--seconds 5] [--world fake|real]
 
-Loads (firmware rates): BMI270 gyro reads at 200 Hz (BMI270Driver.readYawDeg, 60 ms lock),
-VL53L5CX 8x8 frames at 15 Hz (LidarLib.getGrid(50) under a 60 ms lock, the loop aligned to the
+Loads (firmware rates): BMI270 gyro reads at 200 Hz (BMI270Driver.read_yaw_deg, 60 ms lock),
+VL53L5CX 8x8 frames at 15 Hz (LidarLib.get_grid(50) under a 60 ms lock, the loop aligned to the
 frame clock at 67 ms so data is ready when it looks), PCA9685
 motor updates at 50 Hz (MotionLib.drive, 12 writes, 50 ms lock). Each chip is measured alone,
 then all three on one bus and one mutex, then with LidarService's real 33 ms loop (whose long
@@ -74,13 +74,13 @@ def odom_task(lock: BusLock, n: Counters) -> Callable[[Any], None]:
         drv = BMI270Driver(lock=lock)
         while not drv.begin():
             vTaskDelay(1000)
-        drv.setInvert(True)
+        drv.set_invert(True)
         n["ready"] += 1
         yaw = [0.0]
         last = [xTaskGetTickCount()]
         prev = micros()
         while True:
-            if drv.readYawDeg(yaw):
+            if drv.read_yaw_deg(yaw):
                 n["gyro"] += 1
                 now = micros()
                 if now - prev > 50_000:
@@ -91,7 +91,7 @@ def odom_task(lock: BusLock, n: Counters) -> Callable[[Any], None]:
 
 
 def lidar_task(lock: BusLock, n: Counters, others: int, period_ms: int) -> Callable[[Any], None]:
-    """LidarService-like: bring-up once the other chips are up, then getGrid(50) under the lock
+    """LidarService-like: bring-up once the other chips are up, then get_grid(50) under the lock
     every `period_ms` (33: the firmware's loop, which holds the mutex ~90 % of the time)."""
     def task(_: Any) -> None:
         vTaskDelay(300)
@@ -100,7 +100,7 @@ def lidar_task(lock: BusLock, n: Counters, others: int, period_ms: int) -> Calla
         lib = LidarLib()
         lock.lock(None)
         ok = lib.begin(Wire)
-        lib.setRangingFrequency(30)
+        lib.set_ranging_frequency(30)
         lib.start()
         lock.unlock()
         n["ready"] += 1 if ok else 0
@@ -109,7 +109,7 @@ def lidar_task(lock: BusLock, n: Counters, others: int, period_ms: int) -> Calla
         synced = period_ms < 66
         while True:
             if lock.lock(60):
-                got = lib.getGrid(g, 50)
+                got = lib.get_grid(g, 50)
                 lock.unlock()
                 n["frames"] += 1 if got else 0
                 if got and not synced:           # align the loop with the frame clock

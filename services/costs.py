@@ -28,7 +28,7 @@ class Cost:
 
 COSTS: dict[str, Cost] = {
     # OdomService / BMI270Driver (svc-motion-odom.md section 1)
-    "odom.integrate": Cost(6.0, 1, "readYawDeg math: spike gate, IIR, two-tier bias estimator, "
+    "odom.integrate": Cost(6.0, 1, "read_yaw_deg math: spike gate, IIR, two-tier bias estimator, "
                            "integral, wrap into [0, 360) (~1,400 cycles)"),
     "odom.publish": Cost(1.0, 0, "deg -> rad and the Pose2D copy between PoseBus get and update "
                          "(~240 cycles)"),

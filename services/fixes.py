@@ -61,9 +61,9 @@ FIXES: dict[str, FixInfo] = {
     "h12": FixInfo(
         "H12",
         "BMI270 driver state (bias, filter, yaw integral, offset, the sample struct) is used "
-        "by odom and by callers of recalibrateBias/correctYawRad in other tasks with no lock",
-        "OdomService serialises every driver call (readYawDeg, recalibrateBias, correctYawRad, "
-        "the accessors) with a driver mutex",
+        "by odom and by callers of recalibrate_bias/correct_yaw_rad in other tasks with no lock",
+        "OdomService serialises every driver call (read_yaw_deg, recalibrate_bias, "
+        "correct_yaw_rad, the accessors) with a driver mutex",
         "services/odom_service.py"),
     "h13": FixInfo(
         "H13",

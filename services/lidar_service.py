@@ -3,7 +3,7 @@
 svc-lidar-pose.md section 3 (LidarService.cpp:5-97): task "lidar", 16 KiB PSRAM stack, priority
 2, core 1. 300 ms start delay; the whole sensor bring-up inside one 200 ms-timeout take of
 g_i2cMutex (~3 s hold), no retry; then vTaskDelayUntil(1000/hz = 33 ms): under a 60 ms lock,
-getGrid polls data-ready every 1 ms for up to 50 ms and reads the ~1.4 KB result block, all while
+get_grid polls data-ready every 1 ms for up to 50 ms and reads the ~1.4 KB result block, all while
 holding the bus (H2). The sensor runs at 15 Hz, so the task falls behind its 33 ms period and
 re-locks almost at once. Grid, strip, ok and generation are instrumented and copied under
 ``mux_``. Fix h2: the bus is locked per I2C transaction (a LockingWire) instead.
@@ -111,11 +111,11 @@ class LidarService:
             ok = self.lib.begin(self.wire)
             if ok:
                 lib = self.lib
-                lib.setRow(self.row_)
-                lib.setRangingFrequency(self.hz_)
-                lib.setCalibration(*MOUNT_CALIB)
-                lib.setAzimuthStraightening(*AZIMUTH)
-                lib.setUseLUT(False)
+                lib.set_row(self.row_)
+                lib.set_ranging_frequency(self.hz_)
+                lib.set_calibration(*MOUNT_CALIB)
+                lib.set_azimuth_straightening(*AZIMUTH)
+                lib.set_use_lut(False)
                 lib.start()
                 self.sensor_started_ = True
             self._unlock()
@@ -140,7 +140,7 @@ class LidarService:
             got = False
             if self._lock(LOCK_FRAME_MS):
                 t0 = k.now_ns
-                got = self.lib.getGrid(g, DATA_READY_TIMEOUT_MS)
+                got = self.lib.get_grid(g, DATA_READY_TIMEOUT_MS)
                 if got:
                     cost("lidar.parse")
                 self._unlock()

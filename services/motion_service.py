@@ -259,7 +259,7 @@ class MotionService:
             st.wake_ns.append(k.now_ns)
             if self.sleep_requested_:
                 if I2C_LOCK(LOCK_SLEEP_MS):
-                    self.lib.motorsStopAll()
+                    self.lib.motors_stop_all()
                     I2C_UNLOCK()
                 self.idle_ = True
                 vTaskDelay(pdMS_TO_TICKS(SLEEP_POLL_MS))
@@ -336,10 +336,10 @@ class MotionService:
                     retry = True
                 continue  # [H3] the previous PCA9685 output stays applied
             if self.power is not None and not self.power.system_enabled():
-                self.lib.motorsStopAll()
+                self.lib.motors_stop_all()
             elif not has_translation and not has_rot and abs(rot_final) <= dead:
                 out = [0.0, 0.0, 0.0]
-                self.lib.motorsStopAll()
+                self.lib.motors_stop_all()
             else:
                 cost("motion.drive_mix")
                 self.lib.drive(_clamp(out[0], -1.0, 1.0), _clamp(out[1], -1.0, 1.0),

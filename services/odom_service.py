@@ -2,9 +2,9 @@
 
 svc-motion-odom.md section 1 (OdomService.cpp:4-95): task "odom", 6 KiB PSRAM stack, priority 3,
 core 1; 500 ms start delay; BMI270 init retried after 20 x 50 ms; then vTaskDelayUntil every
-1000/hz ms: readYawDeg (60 ms bus-lock timeout inside the driver) and, on success, PoseBus
+1000/hz ms: read_yaw_deg (60 ms bus-lock timeout inside the driver) and, on success, PoseBus
 get -> yaw -> update in two critical sections (H13). The driver's state is declared shared
-(an instrumented subclass) because other tasks reach it through correctYawRad and recalibrateBias
+(an instrumented subclass) because other tasks reach it through correct_yaw_rad and recalibrate_bias
 without a lock (H12). Fix options: h2 (the driver's gap guard widened to 0.5 s), h12 (a driver
 mutex around every driver call), h13 (one-section yaw publish).
 """
@@ -162,10 +162,10 @@ class OdomService:
         ok = self.imu.begin()
         bias = 0.0
         if ok:
-            self.imu.setInvert(True)
+            self.imu.set_invert(True)
             assert self.bus is not None
-            self.imu.setOffsetDeg(self.bus.get().yaw_rad * 180.0 / math.pi)
-            bias = self.imu.getBiasDps()
+            self.imu.set_offset_deg(self.bus.get().yaw_rad * 180.0 / math.pi)
+            bias = self.imu.get_bias_dps()
         self._drv_unlock()
         if ok:
             self.imu_ready_ = True
@@ -175,7 +175,7 @@ class OdomService:
     def _sample(self) -> None:
         yaw_deg = [0.0]
         self._drv_lock()
-        ok = self.imu.readYawDeg(yaw_deg)
+        ok = self.imu.read_yaw_deg(yaw_deg)
         self._drv_unlock()
         self.stats.reads += 1
         if not ok:
@@ -206,7 +206,7 @@ class OdomService:
         while d < -180.0:
             d += 360.0
         self._drv_lock()
-        self.imu.setOffsetDeg(self.imu.getOffsetDeg() + d)
+        self.imu.set_offset_deg(self.imu.get_offset_deg() + d)
         self._drv_unlock()
 
     def recalibrate_bias(self) -> bool:
@@ -214,7 +214,7 @@ class OdomService:
         if not self.imu_ready_:
             return False
         self._drv_lock()
-        ok = self.imu.recalibrateBias()
+        ok = self.imu.recalibrate_bias()
         self._drv_unlock()
         return ok
 
@@ -228,15 +228,15 @@ class OdomService:
 
     def get_gyro_bias_dps(self) -> float:
         """Bias estimate, 0 if not ready."""
-        return self._read(self.imu.getBiasDps, 0.0)
+        return self._read(self.imu.get_bias_dps, 0.0)
 
     def get_gyro_filt_dps(self) -> float:
         """Filtered rate, 0 if not ready."""
-        return self._read(self.imu.getFiltDps, 0.0)
+        return self._read(self.imu.get_filt_dps, 0.0)
 
     def get_accel_horiz_mag_g(self) -> float:
         """Horizontal accel magnitude of the last read, 9.9 if not ready."""
-        return self._read(self.imu.getAccelHorizMagG, ACCEL_NOT_READY_G)
+        return self._read(self.imu.get_accel_horiz_mag_g, ACCEL_NOT_READY_G)
 
     def request_sleep(self) -> None:
         """Sticky sleep request: the task parks on its next pass."""

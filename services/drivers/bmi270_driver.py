@@ -73,17 +73,17 @@ class BMI270Driver:
         """Library init (5 s lock), PWR_CTRL = 0x0E, 2 ms, 300-sample bias calibration."""
         if not self._lock(LOCK_INIT_MS):
             return False
-        rc = self.imu.beginI2C(self.addr, self.wire)
+        rc = self.imu.begin_i2c(self.addr, self.wire)
         self._unlock()
         if rc != 0:
             Serial.println(f"[BMI270] init failed ({rc})")
             return False
-        self.writeReg(REG_PWR_CTRL, PWR_CTRL_ACC_GYR_TEMP)      # result ignored
+        self.write_reg(REG_PWR_CTRL, PWR_CTRL_ACC_GYR_TEMP)      # result ignored
         delay(2)
         s = 0.0
         good = 0
         for _ in range(BOOT_CAL_N):
-            if self.readSensor() and abs(self.gz) < CAL_MOTION_GATE_DPS:
+            if self.read_sensor() and abs(self.gz) < CAL_MOTION_GATE_DPS:
                 s += self.gz
                 good += 1
             delay(CAL_SPACING_MS)
@@ -99,22 +99,22 @@ class BMI270Driver:
 
     def sleep(self) -> bool:
         """PWR_CONF 0x00, 1 ms, PWR_CTRL 0x00, 2 ms, PWR_CONF 0x02, 1 ms (config mode)."""
-        ok = self.writeReg(REG_PWR_CONF, 0x00)
+        ok = self.write_reg(REG_PWR_CONF, 0x00)
         delay(1)
-        ok = self.writeReg(REG_PWR_CTRL, 0x00) and ok
+        ok = self.write_reg(REG_PWR_CTRL, 0x00) and ok
         delay(2)
-        ok = self.writeReg(REG_PWR_CONF, 0x02) and ok
+        ok = self.write_reg(REG_PWR_CONF, 0x02) and ok
         delay(1)
         if ok:
             self.started = False
         return ok
 
-    def recalibrateBias(self) -> bool:
+    def recalibrate_bias(self) -> bool:
         """200 raw samples 4 ms apart; needs 50 with |gz| < 2 dps."""
         s = 0.0
         good = 0
         for _ in range(RECAL_N):
-            if self.readSensor() and abs(self.gz) < CAL_MOTION_GATE_DPS:
+            if self.read_sensor() and abs(self.gz) < CAL_MOTION_GATE_DPS:
                 s += self.gz
                 good += 1
             delay(CAL_SPACING_MS)
@@ -126,11 +126,11 @@ class BMI270Driver:
         return True
 
     # ---- samples ----------------------------------------------------------------------------
-    def readSensor(self) -> bool:
+    def read_sensor(self) -> bool:
         """One sample under a 60 ms lock (burst + 450 us wait inside it)."""
         if not self._lock(LOCK_READ_MS):
             return False
-        rc = self.imu.getSensorData()
+        rc = self.imu.get_sensor_data()
         self._unlock()
         if rc != 0:
             return False
@@ -141,11 +141,11 @@ class BMI270Driver:
             return False
         return True
 
-    def readYawDeg(self, out: Any) -> bool:
+    def read_yaw_deg(self, out: Any) -> bool:
         """Integrate gz into yaw degrees in [0, 360); writes out[0] (or out.value) on success."""
         if not self.started:
             return False
-        if not self.readSensor():
+        if not self.read_sensor():
             return False
         gz = self.gz
         if self.prev_valid and abs(gz - self.prev_gz) > SPIKE_DPS:
@@ -179,7 +179,7 @@ class BMI270Driver:
         return y
 
     # ---- raw registers ------------------------------------------------------------------------
-    def writeReg(self, reg: int, val: int) -> bool:
+    def write_reg(self, reg: int, val: int) -> bool:
         """One register write under its own 100 ms lock."""
         if not self._lock(LOCK_REG_MS):
             return False
@@ -191,7 +191,7 @@ class BMI270Driver:
         self._unlock()
         return ok
 
-    def readReg(self, reg: int, out: Any) -> bool:
+    def read_reg(self, reg: int, out: Any) -> bool:
         """Repeated-start register read (present in the firmware, never called)."""
         if not self._lock(LOCK_REG_MS):
             return False
@@ -205,26 +205,26 @@ class BMI270Driver:
         return ok
 
     # ---- accessors ----------------------------------------------------------------------------
-    def setInvert(self, inv: bool) -> None:
+    def set_invert(self, inv: bool) -> None:
         """Yaw inversion (OdomService sets true: yaw = -integral of gz)."""
         self.invert = inv
 
-    def setOffsetDeg(self, deg: float) -> None:
+    def set_offset_deg(self, deg: float) -> None:
         """Offset added to the integrated yaw."""
         self.offset_deg = deg
 
-    def getOffsetDeg(self) -> float:
+    def get_offset_deg(self) -> float:
         """Current yaw offset in degrees."""
         return self.offset_deg
 
-    def getBiasDps(self) -> float:
+    def get_bias_dps(self) -> float:
         """Gyro z bias estimate."""
         return self.bias_z
 
-    def getFiltDps(self) -> float:
+    def get_filt_dps(self) -> float:
         """Filtered, bias-corrected rate."""
         return self.filt
 
-    def getAccelHorizMagG(self) -> float:
+    def get_accel_horiz_mag_g(self) -> float:
         """sqrt(ax^2 + ay^2) of the last sample, in g."""
         return math.hypot(self.ax, self.ay)

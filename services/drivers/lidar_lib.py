@@ -2,7 +2,7 @@
 
 begin: presence probe (5 tries, 10 ms apart), SparkFun begin (3 tries, 60 ms after each
 failure, new objects each time), 8x8, 100 ms, resolution read-back must be 64, 15 Hz (a
-rejection is only logged), row. getGrid polls data-ready every 1 ms up to a timeout, reads the
+rejection is only logged), row. get_grid polls data-ready every 1 ms up to a timeout, reads the
 block and keeps distance where the target status is 5 or 9, else 0. The caller holds the I2C
 mutex throughout (LidarService).
 """
@@ -82,26 +82,26 @@ class LidarLib:
             delay(BEGIN_RETRY_MS)
         if not ok:
             return False
-        if not self._sensor.setResolution(ZONES):
+        if not self._sensor.set_resolution(ZONES):
             Serial.println("[Lidar] setResolution(64) failed")
             return False
         delay(SETTLE_MS)
-        if self._sensor.getResolution() != ZONES:
+        if self._sensor.get_resolution() != ZONES:
             Serial.println("[Lidar] resolution read-back is not 64")
             return False
-        self.setRangingFrequency(self._hz)
-        self.setRow(self._row)
+        self.set_ranging_frequency(self._hz)
+        self.set_row(self._row)
         return True
 
-    def setRangingFrequency(self, hz: int) -> bool:
+    def set_ranging_frequency(self, hz: int) -> bool:
         """Store hz and ask the sensor; a rejection is only logged."""
         self._hz = hz
-        ok = self._sensor is not None and self._sensor.setRangingFrequency(hz)
+        ok = self._sensor is not None and self._sensor.set_ranging_frequency(hz)
         if not ok:
             Serial.println(f"[Lidar] ranging frequency {hz} Hz rejected")
         return ok
 
-    def setRow(self, r: int) -> None:
+    def set_row(self, r: int) -> None:
         """Strip row, clamped to 0..7."""
         self._row = max(0, min(7, int(r)))
 
@@ -114,15 +114,15 @@ class LidarLib:
         return self._hz
 
     def start(self) -> None:
-        """startRanging once (its result ignored)."""
+        """start_ranging once (its result ignored)."""
         if not self._started and self._sensor is not None:
-            self._sensor.startRanging()
+            self._sensor.start_ranging()
         self._started = True
 
     def stop(self) -> None:
-        """stopRanging if started."""
+        """stop_ranging if started."""
         if self._started and self._sensor is not None:
-            self._sensor.stopRanging()
+            self._sensor.stop_ranging()
         self._started = False
 
     def started(self) -> bool:
@@ -130,59 +130,59 @@ class LidarLib:
         return self._started
 
     # ---- frames -------------------------------------------------------------------------------
-    def getGrid(self, out: list[int], timeout_ms: int | None = None) -> bool:
+    def get_grid(self, out: list[int], timeout_ms: int | None = None) -> bool:
         """Wait for a frame (1 ms polls up to timeout_ms; one check if None) and fill 64 zones."""
         if not self._started or self._sensor is None:
             return False
         s = self._sensor
         if timeout_ms is None:
-            if not s.isDataReady():
+            if not s.is_data_ready():
                 return False
         else:
             t0 = millis()
-            while not s.isDataReady():
+            while not s.is_data_ready():
                 if millis() - t0 >= timeout_ms:
                     return False
                 delay(1)
         d = self._data
-        if not s.getRangingData(d):
+        if not s.get_ranging_data(d):
             return False
         dist, status = d.distance_mm, d.target_status
         for i in range(ZONES):
             out[i] = dist[i] if status[i] in VALID_STATUS else 0
         return True
 
-    def getMeasurements(self, out4: list[int]) -> bool:
+    def get_measurements(self, out4: list[int]) -> bool:
         """Row strip, columns 0, 2, 4, 6 (unused by the firmware)."""
         g = [0] * ZONES
-        if not self.getGrid(g):
+        if not self.get_grid(g):
             return False
         for i in range(4):
             out4[i] = g[self._row * 8 + 2 * i]
         return True
 
     # ---- calibration and angles ---------------------------------------------------------------
-    def setCalibration(self, fov_deg: float, x_off_mm: float, y_off_mm: float, z_off_mm: float,
+    def set_calibration(self, fov_deg: float, x_off_mm: float, y_off_mm: float, z_off_mm: float,
                        yaw_off_deg: float, flip_lr: bool) -> None:
         """Mounting calibration (LidarService installs 60, 40, 0, 50, 0, false)."""
         c = self.cal
         c.fov_deg, c.x_off_mm, c.y_off_mm, c.z_off_mm = fov_deg, x_off_mm, y_off_mm, z_off_mm
         c.yaw_off_deg, c.flip_lr = yaw_off_deg, flip_lr
 
-    def setAzimuthStraightening(self, scale: float, offset_deg: float) -> None:
+    def set_azimuth_straightening(self, scale: float, offset_deg: float) -> None:
         """Azimuth model scale and offset."""
         self.cal.az_scale, self.cal.az_offset_deg = scale, offset_deg
 
-    def setUseLUT(self, on: bool) -> None:
+    def set_use_lut(self, on: bool) -> None:
         """Use the per-column azimuth table."""
         self.cal.use_lut = on
 
-    def elevationRad(self, r: int) -> float:
+    def elevation_rad(self, r: int) -> float:
         """theta(r) = -F/2 + (7 - r + 0.5) F/8."""
         f = math.radians(self.cal.fov_deg)
         return -f / 2 + (7 - r + 0.5) * f / 8
 
-    def azimuthRad(self, c: int) -> float:
+    def azimuth_rad(self, c: int) -> float:
         """LUT or -F_eff/2 + (c + 0.5) F_eff/8 + offset."""
         cal = self.cal
         off = math.radians(cal.az_offset_deg)

@@ -1,7 +1,7 @@
 """MotionLib: four TB6612-style motors on PCA9685 channels and the holonomic drive mix.
 
 svc-motion-odom.md section 3 (MotionLib.cpp/.h): begin = driver begin (result ignored),
-setPWMFreq(freq), totem-pole outputs, stop all; motorSet writes IN1, IN2, PWM in that order
+set_pwm_freq(freq), totem-pole outputs, stop all; motor_set writes IN1, IN2, PWM in that order
 (three transactions); duty N = lroundf(4095 s) with 0 -> full OFF, 4095 -> full ON; drive mix
 BR = +L+T+R, FR = -L+T-R, BL = +L-T-R, FL = -L-T+R scaled so the largest is at most 1, with
 |d| < 0.02 coasting. The caller holds the I2C mutex.
@@ -58,19 +58,19 @@ class MotionLib:
     def begin(self) -> bool:
         """Driver begin (ignored), frequency, totem pole, all motors coast. Always true."""
         self.pwm.begin()
-        self.pwm.setPWMFreq(self.cfg.pwmFreqHz)
-        self.pwm.setOutputMode(True)
-        self.motorsStopAll()
+        self.pwm.set_pwm_freq(self.cfg.pwmFreqHz)
+        self.pwm.set_output_mode(True)
+        self.motors_stop_all()
         return True
 
     def _logic(self, ch: int, high: bool) -> None:
         level = high != self.cfg.logicActiveLow
-        self.pwm.setPin(ch, 4095 if level else 0)
+        self.pwm.set_pin(ch, 4095 if level else 0)
 
     def _duty(self, ch: int, s01: float) -> None:
-        self.pwm.setPin(ch, lroundf(4095.0 * _clamp(s01, 0.0, 1.0)))
+        self.pwm.set_pin(ch, lroundf(4095.0 * _clamp(s01, 0.0, 1.0)))
 
-    def motorSet(self, i: int, dir: int, speed01: float) -> None:
+    def motor_set(self, i: int, dir: int, speed01: float) -> None:
         """IN1, IN2, PWM for motor i: dir > 0 forward, < 0 reverse, 0 coast."""
         m = self.cfg.motors[i]
         s = _clamp(speed01, 0.0, self.cfg.maxDuty01)
@@ -88,17 +88,17 @@ class MotionLib:
             self._logic(m.in2, False)
             self._duty(m.pwm, 0.0)
 
-    def motorBrake(self, i: int) -> None:
+    def motor_brake(self, i: int) -> None:
         """IN1 = IN2 = high, PWM full on (short brake; unused by the services)."""
         m = self.cfg.motors[i]
         self._logic(m.in1, True)
         self._logic(m.in2, True)
         self._duty(m.pwm, 1.0)
 
-    def motorsStopAll(self) -> None:
+    def motors_stop_all(self) -> None:
         """Coast all four motors (12 transactions)."""
         for i in range(4):
-            self.motorSet(i, 0, 0.0)
+            self.motor_set(i, 0, 0.0)
 
     def drive(self, longitudinal: float, lateral: float, rotational: float,
               cap01: float = 1.0) -> None:
@@ -111,6 +111,6 @@ class MotionLib:
         k = min(_clamp(cap01, 0.0, 1.0), self.cfg.maxDuty01) / m
         for i in range(4):
             if abs(d[i]) < COAST_EPS:
-                self.motorSet(i, 0, 0.0)
+                self.motor_set(i, 0, 0.0)
             else:
-                self.motorSet(i, 1 if d[i] >= 0 else -1, abs(d[i]) * k)
+                self.motor_set(i, 1 if d[i] >= 0 else -1, abs(d[i]) * k)

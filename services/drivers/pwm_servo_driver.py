@@ -4,9 +4,9 @@ I2CDevice: `begin` probes with an address-only write; `write` is [prefix..., dat
 `write_then_read` writes with the stop flag false (arduino-esp32 holds it for the read) and then
 `requestFrom`s: one write + repeated START + read transaction. A failed read leaves the buffer
 as it was, so `read8(reg)` then returns `reg` itself. PWMServoDriver: reset = MODE1 <- RESTART
-+ 10 ms; setPWMFreq clamps to [1, 3500] Hz, prescale floor(f_osc/(4096 f) + 0.5 - 1) clamped to
-[3, 255], the sleep / prescale / wake / 5 ms / RESTART|AI dance; setPWM writes one 4-byte LED
-block; setPin maps 0 -> full OFF, 4095 -> full ON, else (0, v).
++ 10 ms; set_pwm_freq clamps to [1, 3500] Hz, prescale floor(f_osc/(4096 f) + 0.5 - 1) clamped to
+[3, 255], the sleep / prescale / wake / 5 ms / RESTART|AI dance; set_pwm writes one 4-byte LED
+block; set_pin maps 0 -> full OFF, 4095 -> full ON, else (0, v).
 """
 
 from __future__ import annotations
@@ -104,11 +104,11 @@ class Adafruit_PWMServoDriver:
         if not self.i2c_dev.begin():
             return False
         self.reset()
-        self.setOscillatorFrequency(FREQUENCY_OSCILLATOR)
+        self.set_oscillator_frequency(FREQUENCY_OSCILLATOR)
         if prescale:
-            self.setExtClk(prescale)
+            self.set_ext_clk(prescale)
         else:
-            self.setPWMFreq(1000)
+            self.set_pwm_freq(1000)
         return True
 
     def reset(self) -> None:
@@ -127,7 +127,7 @@ class Adafruit_PWMServoDriver:
         sleep = self.read8(PCA9685_MODE1)
         self.write8(PCA9685_MODE1, sleep & ~MODE1_SLEEP & 0xFF)
 
-    def setExtClk(self, prescale: int) -> None:
+    def set_ext_clk(self, prescale: int) -> None:
         """Switch to an external clock with the given prescale."""
         oldmode = self.read8(PCA9685_MODE1)
         newmode = (oldmode & ~MODE1_RESTART & 0xFF) | MODE1_SLEEP
@@ -137,7 +137,7 @@ class Adafruit_PWMServoDriver:
         delay(5)
         self.write8(PCA9685_MODE1, (newmode & ~MODE1_SLEEP & 0xFF) | MODE1_RESTART | MODE1_AI)
 
-    def setPWMFreq(self, freq: float) -> None:
+    def set_pwm_freq(self, freq: float) -> None:
         """Prescale for freq (clamped), written through the sleep / wake / RESTART sequence."""
         freq = min(max(freq, 1.0), 3500.0)
         prescaleval = (self._oscillator_freq / (freq * 4096.0)) + 0.5 - 1
@@ -151,45 +151,45 @@ class Adafruit_PWMServoDriver:
         delay(5)
         self.write8(PCA9685_MODE1, oldmode | MODE1_RESTART | MODE1_AI)
 
-    def setOutputMode(self, totempole: bool) -> None:
+    def set_output_mode(self, totempole: bool) -> None:
         """MODE2.OUTDRV read-modify-write."""
         oldmode = self.read8(PCA9685_MODE2)
         newmode = oldmode | MODE2_OUTDRV if totempole else oldmode & ~MODE2_OUTDRV & 0xFF
         self.write8(PCA9685_MODE2, newmode)
 
-    def readPrescale(self) -> int:
+    def read_prescale(self) -> int:
         """PRE_SCALE register."""
         return self.read8(PCA9685_PRESCALE)
 
-    def setPWM(self, num: int, on: int, off: int) -> int:
+    def set_pwm(self, num: int, on: int, off: int) -> int:
         """One LED block write [reg, on_l, on_h, off_l, off_h]; 0 on success."""
         buf = bytes([PCA9685_LED0_ON_L + 4 * num, on & 0xFF, on >> 8 & 0xFF, off & 0xFF,
                      off >> 8 & 0xFF])
         assert self.i2c_dev is not None
         return 0 if self.i2c_dev.write(buf) else 1
 
-    def setPin(self, num: int, val: int, invert: bool = False) -> None:
+    def set_pin(self, num: int, val: int, invert: bool = False) -> None:
         """0 -> full OFF, 4095 -> full ON, else (0, val); inverted when asked."""
         val = min(int(val), 4095)
         if invert:
             if val == 0:
-                self.setPWM(num, 4096, 0)
+                self.set_pwm(num, 4096, 0)
             elif val == 4095:
-                self.setPWM(num, 0, 4096)
+                self.set_pwm(num, 0, 4096)
             else:
-                self.setPWM(num, 0, 4095 - val)
+                self.set_pwm(num, 0, 4095 - val)
         elif val == 4095:
-            self.setPWM(num, 4096, 0)
+            self.set_pwm(num, 4096, 0)
         elif val == 0:
-            self.setPWM(num, 0, 4096)
+            self.set_pwm(num, 0, 4096)
         else:
-            self.setPWM(num, 0, val)
+            self.set_pwm(num, 0, val)
 
-    def setOscillatorFrequency(self, freq: int) -> None:
+    def set_oscillator_frequency(self, freq: int) -> None:
         """The oscillator frequency the prescale formula assumes."""
         self._oscillator_freq = freq
 
-    def getOscillatorFrequency(self) -> int:
+    def get_oscillator_frequency(self) -> int:
         """The assumed oscillator frequency."""
         return self._oscillator_freq
 

@@ -75,7 +75,7 @@ class BMI270:
         self.gyrRange = 0
         self._raw = api.Bmi2SensorData()
 
-    def beginI2C(self, address: int = BMI2_I2C_PRIM_ADDR, wirePort: Any = Wire) -> int:
+    def begin_i2c(self, address: int = BMI2_I2C_PRIM_ADDR, wirePort: Any = Wire) -> int:
         """Bind to Wire at `address` and run begin()."""
         if address not in (BMI2_I2C_PRIM_ADDR, BMI2_I2C_SEC_ADDR):
             return api.BMI2_E_INVALID_INPUT
@@ -105,7 +105,7 @@ class BMI270:
         self.gyrRange = cfgs[1].range
         return api.BMI2_OK
 
-    def getSensorData(self) -> int:
+    def get_sensor_data(self) -> int:
         """One burst read; converts into `data` (g, dps, ms)."""
         dev = self.sensor
         if dev is None:

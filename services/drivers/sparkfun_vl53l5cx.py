@@ -35,13 +35,13 @@ class SparkFun_VL53L5CX:
         self.Dev = uld.VL53L5CX_Configuration(VL53L5CX_Platform(address, self._sensor))
         if not self._sensor.begin(address, wirePort):
             return False
-        deviceId, revisionId = self.getDeviceId()
+        deviceId, revisionId = self.get_device_id()
         if deviceId != uld.VL53L5CX_DEVICE_ID and revisionId != uld.VL53L5CX_REVISION_ID:
             return False                                 # only when both are wrong
         self.lastError = uld.vl53l5cx_init(self.Dev)
         return self.lastError == uld.VL53L5CX_STATUS_OK
 
-    def getDeviceId(self) -> tuple[int, int]:
+    def get_device_id(self) -> tuple[int, int]:
         """Page 0, read 0x0000 and 0x0001, back to page 2."""
         assert self.Dev is not None
         p = self.Dev.platform
@@ -51,46 +51,46 @@ class SparkFun_VL53L5CX:
         WrByte(p, 0x7FFF, 0x02)
         return dev_id, rev_id
 
-    def isConnected(self) -> bool:
+    def is_connected(self) -> bool:
         """Address-only probe."""
-        return self._sensor is not None and self._sensor.isConnected()
+        return self._sensor is not None and self._sensor.is_connected()
 
-    def setResolution(self, resolution: int) -> bool:
+    def set_resolution(self, resolution: int) -> bool:
         """16 (4x4) or 64 (8x8)."""
         self.lastError = uld.vl53l5cx_set_resolution(self.Dev, resolution)
         return self.lastError == 0
 
-    def getResolution(self) -> int:
+    def get_resolution(self) -> int:
         """Zones per frame, read back from the sensor."""
         self.lastError, res = uld.vl53l5cx_get_resolution(self.Dev)
         return res
 
-    def setRangingFrequency(self, frequency: int) -> bool:
+    def set_ranging_frequency(self, frequency: int) -> bool:
         """FREQ_HZ; false when the sensor rejects it."""
         self.lastError = uld.vl53l5cx_set_ranging_frequency_hz(self.Dev, frequency)
         return self.lastError == 0
 
-    def getRangingFrequency(self) -> int:
+    def get_ranging_frequency(self) -> int:
         """FREQ_HZ read back."""
         self.lastError, f = uld.vl53l5cx_get_ranging_frequency_hz(self.Dev)
         return f
 
-    def startRanging(self) -> bool:
+    def start_ranging(self) -> bool:
         """Start a ranging session."""
         self.lastError = uld.vl53l5cx_start_ranging(self.Dev)
         return self.lastError == 0
 
-    def stopRanging(self) -> bool:
+    def stop_ranging(self) -> bool:
         """Stop ranging."""
         self.lastError = uld.vl53l5cx_stop_ranging(self.Dev)
         return self.lastError == 0
 
-    def isDataReady(self) -> bool:
+    def is_data_ready(self) -> bool:
         """One data-ready check (4-byte read at 0x0000)."""
         self.lastError, ready = uld.vl53l5cx_check_data_ready(self.Dev)
         return bool(ready)
 
-    def getRangingData(self, pRangingData: uld.VL53L5CX_ResultsData) -> bool:
+    def get_ranging_data(self, pRangingData: uld.VL53L5CX_ResultsData) -> bool:
         """Read and parse one results block."""
         self.lastError = uld.vl53l5cx_get_ranging_data(self.Dev, pRangingData)
         return self.lastError == 0

@@ -32,15 +32,15 @@ class SparkFun_VL53L5CX_IO:
         """Bind and probe."""
         self._address = address
         self._i2cPort = wirePort
-        return self.isConnected()
+        return self.is_connected()
 
-    def isConnected(self) -> bool:
+    def is_connected(self) -> bool:
         """Address-only write ACKed."""
         w = self._i2cPort
         w.beginTransmission(self._address)
         return w.endTransmission() == 0
 
-    def writeMultipleBytes(self, registerAddress: int, buffer: bytes | bytearray,
+    def write_multiple_bytes(self, registerAddress: int, buffer: bytes | bytearray,
                            bufferSize: int) -> bool:
         """Chunks of <= 30 bytes, each [idx_hi, idx_lo, data...] with STOP; stops at a NACK."""
         w = self._i2cPort
@@ -60,7 +60,7 @@ class SparkFun_VL53L5CX_IO:
             reg += n
         return True
 
-    def readMultipleBytes(self, registerAddress: int, buffer: bytearray, bufferSize: int) -> bool:
+    def read_multiple_bytes(self, registerAddress: int, buffer: bytearray, bufferSize: int) -> bool:
         """Index write (repeated START) then <= 32-byte reads; short chunks leave old bytes."""
         w = self._i2cPort
         addr = self._address
@@ -78,7 +78,7 @@ class SparkFun_VL53L5CX_IO:
             pos += n
         return True
 
-    def readSingleByte(self, registerAddress: int) -> int:
+    def read_single_byte(self, registerAddress: int) -> int:
         """Index write with STOP, then a 1-byte read (0 if nothing came)."""
         w = self._i2cPort
         w.beginTransmission(self._address)
@@ -88,7 +88,7 @@ class SparkFun_VL53L5CX_IO:
         w.requestFrom(self._address, 1)
         return w.read() if w.available() else 0
 
-    def writeSingleByte(self, registerAddress: int, value: int) -> bool:
+    def write_single_byte(self, registerAddress: int, value: int) -> bool:
         """[idx_hi, idx_lo, value] with STOP."""
         w = self._i2cPort
         w.beginTransmission(self._address)
@@ -112,14 +112,14 @@ def RdByte(p_platform: VL53L5CX_Platform, RegisterAdress: int) -> tuple[int, int
     """(status, value); never reports an error."""
     io = p_platform._i2cPort
     assert io is not None
-    return 0, io.readSingleByte(RegisterAdress)
+    return 0, io.read_single_byte(RegisterAdress)
 
 
 def WrByte(p_platform: VL53L5CX_Platform, RegisterAdress: int, value: int) -> int:
     """Single-byte write; 255 on NACK."""
     io = p_platform._i2cPort
     assert io is not None
-    return 0 if io.writeSingleByte(RegisterAdress, value) else 255
+    return 0 if io.write_single_byte(RegisterAdress, value) else 255
 
 
 def RdMulti(p_platform: VL53L5CX_Platform, RegisterAdress: int, p_values: bytearray,
@@ -127,7 +127,7 @@ def RdMulti(p_platform: VL53L5CX_Platform, RegisterAdress: int, p_values: bytear
     """Multi-byte read into p_values[0:size]."""
     io = p_platform._i2cPort
     assert io is not None
-    return 0 if io.readMultipleBytes(RegisterAdress, p_values, size) else 255
+    return 0 if io.read_multiple_bytes(RegisterAdress, p_values, size) else 255
 
 
 def WrMulti(p_platform: VL53L5CX_Platform, RegisterAdress: int, p_values: bytes | bytearray,
@@ -135,7 +135,7 @@ def WrMulti(p_platform: VL53L5CX_Platform, RegisterAdress: int, p_values: bytes 
     """Multi-byte write in 30-byte chunks; 255 on NACK."""
     io = p_platform._i2cPort
     assert io is not None
-    return 0 if io.writeMultipleBytes(RegisterAdress, p_values, size) else 255
+    return 0 if io.write_multiple_bytes(RegisterAdress, p_values, size) else 255
 
 
 def SwapBuffer(buffer: bytearray, size: int) -> None:

@@ -230,17 +230,17 @@ def test_driver_init_matches_spec_table_and_measures_turn_rate() -> None:
         t0 = k.now_ns
         out["begin"] = drv.begin()
         out["t_begin"] = k.now_ns - t0
-        drv.setInvert(True)
+        drv.set_invert(True)
         world.rate_dps = 90.0
         yaw = [0.0]
         last = [k.now_ns // MS]
         for _ in range(200):                 # 1 s at 90 deg/s
-            drv.readYawDeg(yaw)
+            drv.read_yaw_deg(yaw)
             xTaskDelayUntil(last, 5)
         out["gz"] = drv.gz
         world.rate_dps = 0.0
         for _ in range(40):
-            drv.readYawDeg(yaw)
+            drv.read_yaw_deg(yaw)
             xTaskDelayUntil(last, 5)
         out["yaw"] = yaw[0]
 
@@ -276,7 +276,7 @@ def _sparkfun_begin(bus: object, fault: F.Fault | None = None, **dev_kw: object)
         vTaskDelay(5)
         if fault is not None:
             bus.add_fault(fault)  # type: ignore[attr-defined]
-        out["rc"] = SparkFunBMI270().beginI2C(0x68, Wire)
+        out["rc"] = SparkFunBMI270().begin_i2c(0x68, Wire)
 
     run(bus, app, 2000)  # type: ignore[arg-type]
     return out["rc"]
@@ -328,35 +328,35 @@ def test_runtime_faults_seen_by_the_driver() -> None:
         vTaskDelay(500)
         drv = BMI270Driver()
         drv.begin()
-        drv.setInvert(True)
+        drv.set_invert(True)
         world.rate_dps = 10.0
         yaw = [123.0]
         vTaskDelay(10)
-        drv.readYawDeg(yaw)
+        drv.read_yaw_deg(yaw)
         vTaskDelay(5)
         # read phase NACK: not detected, stale buffer parsed as a valid sample
         bus.add_fault(F.addr_nack(0x68, rw="r"))
         world.rate_dps = 300.0
-        out["stale_ok"] = drv.readSensor()
+        out["stale_ok"] = drv.read_sensor()
         out["stale_gz"] = drv.gz
         # pointer-write NACK: sample dropped
         bus.add_fault(F.addr_nack(0x68, rw="w"))
-        out["dropped"] = drv.readSensor()
+        out["dropped"] = drv.read_sensor()
         vTaskDelay(5)
         # a corrupted MSB of gz: the 50 dps spike gate returns true without writing the output
         world.rate_dps = 10.0
-        drv.readYawDeg(yaw)
+        drv.read_yaw_deg(yaw)
         vTaskDelay(5)
         bus.add_fault(F.corrupt(0x68, byte_index=20, xor_mask=0x40))
         before = yaw[0] = -1.0
-        out["spike_ret"] = drv.readYawDeg(yaw)
+        out["spike_ret"] = drv.read_yaw_deg(yaw)
         out["spike_untouched"] = yaw[0] == before
         # power loss: NACK while off, back in POR state: reads succeed but stay 0
         bus.add_fault(F.power_loss(0x68, duration_ns=20 * MS, nth=1))
         vTaskDelay(5)
-        out["off"] = drv.readSensor()
+        out["off"] = drv.read_sensor()
         vTaskDelay(40)
-        out["after"] = (drv.readSensor(), drv.gz)
+        out["after"] = (drv.read_sensor(), drv.gz)
         out["sleep"] = drv.sleep()
 
     run(bus, app, 4000)
@@ -376,10 +376,10 @@ def test_same_seed_same_traffic_and_samples() -> None:
         def app() -> None:
             vTaskDelay(500)
             drv = BMI270Driver()
-            drv.imu.beginI2C(0x68, Wire)
+            drv.imu.begin_i2c(0x68, Wire)
             vTaskDelay(60)
             for _ in range(50):
-                drv.readSensor()
+                drv.read_sensor()
                 vTaskDelay(5)
 
         run(bus, app, 1500, seed=seed)

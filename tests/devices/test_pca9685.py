@@ -148,7 +148,7 @@ def test_motionlib_begin_sequence_and_drive_duties() -> None:
         out["fwd"] = world.duties
         m.drive(0.0, 0.3, 0.15)
         out["mix"] = world.duties
-        m.motorsStopAll()
+        m.motors_stop_all()
         out["stop"] = (world.duties, tb.modes)
 
     run(bus, app, 200)
@@ -182,7 +182,7 @@ def test_probe_nack_skips_reset_and_uses_undefined_prescale() -> None:
     def app() -> None:
         drv = Adafruit_PWMServoDriver(0x40, Wire)
         out["begin"] = drv.begin()
-        drv.setPWMFreq(950)
+        drv.set_pwm_freq(950)
         out["prescale"] = pca.prescale
 
     run(bus, app, 100)

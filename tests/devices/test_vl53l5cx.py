@@ -226,14 +226,14 @@ def bring_up(monkeypatch: pytest.MonkeyPatch, bus: Any, until_ms: float = 4000,
         marks["t0"] = k.now_ns
         out["ok"] = lib.begin(Wire)
         marks["begun"] = k.now_ns
-        lib.setRow(1)
-        lib.setRangingFrequency(30)
+        lib.set_row(1)
+        lib.set_ranging_frequency(30)
         lib.start()
         marks["started"] = k.now_ns
         g = [0] * 64
         for _ in range(frames):
             t1 = k.now_ns
-            ok = lib.getGrid(g, 50)
+            ok = lib.get_grid(g, 50)
             out["grids"].append((ok, k.now_ns - t1, list(g)))
             vTaskDelay(1)
         out["lib"] = lib
@@ -294,13 +294,13 @@ def test_results_read_blocks_for_computed_bus_time() -> None:
         from services.drivers.sparkfun_vl53l5cx import SparkFun_VL53L5CX
         k = current_kernel()
         s = SparkFun_VL53L5CX()
-        assert s.begin(0x29, Wire) and s.setResolution(64)
-        assert s.setRangingFrequency(15)
-        s.startRanging()
+        assert s.begin(0x29, Wire) and s.set_resolution(64)
+        assert s.set_ranging_frequency(15)
+        s.start_ranging()
         vTaskDelay(80)
         res = uld.VL53L5CX_ResultsData()
         t0 = k.now_ns
-        s.getRangingData(res)
+        s.get_ranging_data(res)
         out["dt"] = k.now_ns - t0
         out["d0"] = res.distance_mm[0]
 
@@ -376,11 +376,11 @@ def test_stop_ranging_sequence() -> None:
     def app() -> None:
         from services.drivers.sparkfun_vl53l5cx import SparkFun_VL53L5CX
         s = SparkFun_VL53L5CX()
-        assert s.begin(0x29, Wire) and s.setResolution(64) and s.setRangingFrequency(15)
-        s.startRanging()
+        assert s.begin(0x29, Wire) and s.set_resolution(64) and s.set_ranging_frequency(15)
+        s.start_ranging()
         vTaskDelay(200)
         out["n0"] = len(bus.log)
-        out["ok"] = s.stopRanging()
+        out["ok"] = s.stop_ranging()
 
     run(bus, app, 5000)
     tail = [(r.rw, r.data.hex()) for r in bus.log[out["n0"]:]]

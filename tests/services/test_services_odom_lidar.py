@@ -189,7 +189,7 @@ def _driver_races(k: Kernel) -> list[str]:
 
 
 def test_h12_driver_state_shared_without_a_lock() -> None:
-    """Faithful: recalibrateBias in another task races the odom integrator and its sample."""
+    """Faithful: recalibrate_bias in another task races the odom integrator and its sample."""
     races = _driver_races(_script_calls_driver(FirmwareFixes()))
     assert any("'BMI270Driver.bias_z'" in m for m in races)
     assert any("'BMI270Driver.gz'" in m for m in races)  # the sample read after the unlock
