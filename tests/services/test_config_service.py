@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import services.config
 from services.config.app_config import (
     ARENA,
     MOTION,
@@ -26,7 +27,8 @@ from services.config.c_numbers import f32
 from services.config.config_service import ConfigService, format_section
 from services.config.littlefs import FsFault, FsFaults, LittleFS
 
-FIXTURES = Path("/work/shared/fixtures/config")
+#: the robot's shipped config files (a copy of the fixtures, installed with the package)
+FIXTURES = Path(services.config.__file__).parent / "shipped"
 
 
 def make(tmp_path: Path, files: dict[str, bytes] | None = None, faults: FsFaults | None = None,
