@@ -169,11 +169,7 @@ class LidarService:
             if self._lock(LOCK_STOP_MS):
                 self.lib.stop()
                 self._unlock()
-        self.sensor_started_ = False
-        portENTER_CRITICAL(self.mux_)
-        self.ok_.set(False)
-        self.strip_.set((0,) * 4)
-        portEXIT_CRITICAL(self.mux_)
+        self._clear_outputs()
         self.idle_ = True
         vTaskDelay(pdMS_TO_TICKS(SLEEP_POLL_MS))
 
@@ -221,13 +217,17 @@ class LidarService:
         """Parked after a sleep request."""
         return bool(self.idle_)
 
-    def stop_sensor(self) -> None:
-        """Stop ranging (100 ms lock) and clear ok and the strip; no restart path."""
-        if self._lock(LOCK_STOP_MS):
-            self.lib.stop()
-            self._unlock()
+    def _clear_outputs(self) -> None:
+        """Ranging stopped: no data any more (ok false, strip zeroed under the spinlock)."""
         self.sensor_started_ = False
         portENTER_CRITICAL(self.mux_)
         self.ok_.set(False)
         self.strip_.set((0,) * 4)
         portEXIT_CRITICAL(self.mux_)
+
+    def stop_sensor(self) -> None:
+        """Stop ranging (100 ms lock) and clear ok and the strip; no restart path."""
+        if self._lock(LOCK_STOP_MS):
+            self.lib.stop()
+            self._unlock()
+        self._clear_outputs()

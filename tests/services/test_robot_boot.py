@@ -23,12 +23,12 @@ import pytest
 
 from emu.arduino import feed_serial
 from emu.assembly import HOST_CLIENT, Robot, build_robot
-from emu.hooks import Monitor
 from services.fixes import FirmwareFixes
 from services.main import Firmware
 from services.net.ws_codec import decode_outgoing
 from services.net.ws_packets import PosePacket
 from services.net.ws_text import BatteryText
+from tests.services.mutex_holds import MutexHolds
 from world.scenario import ControlCommand, TimelineEntry, VectorCommand, default_scenario
 
 END_MS = 28_000
@@ -36,33 +36,15 @@ TURN_FROM_MS, TURN_TO_MS = 18_500, 27_000
 COMMANDS_MS = (5000, 5200, 5400, 6000)
 
 
-class BusWatch(Monitor):
+class BusWatch(MutexHolds):
     """g_i2cMutex holds and failed takes per task; task creation order."""
 
     def __init__(self) -> None:
-        self.since: dict[str, int] = {}
-        self.holds: list[tuple[str, int, int]] = []
-        self.failed: list[tuple[str, int]] = []
+        super().__init__()
         self.created: list[Any] = []
 
     def task_create(self, t_ns: int, task: Any, parent: Any) -> None:
         self.created.append((t_ns, task))
-
-    def api(self, t_ns: int, actor: Any, op: str, obj: Any, ok: bool, value: Any) -> None:
-        if getattr(obj, "name", None) != "g_i2cMutex" or actor is None:
-            return
-        if op == "take" and ok:
-            self.since[actor.name] = t_ns
-        elif op == "take":
-            self.failed.append((actor.name, t_ns))
-        elif op == "give" and actor.name in self.since:
-            self.holds.append((actor.name, self.since.pop(actor.name), t_ns))
-
-    def hold_ms(self, task: str, after_ns: int = 0) -> list[float]:
-        return [(b - a) / 1e6 for n, a, b in self.holds if n == task and a >= after_ns]
-
-    def failures(self, task: str, after_ns: int = 0, before_ns: int = 1 << 62) -> int:
-        return sum(1 for n, t in self.failed if n == task and after_ns <= t < before_ns)
 
 
 @dataclass

@@ -22,12 +22,12 @@ from emu.freertos import (
     vTaskDelete,
     xTaskCreatePinnedToCore,
 )
-from emu.hooks import Monitor
 from services.core.bus_locks import I2C_LOCK, I2C_UNLOCK, create_i2c_mutex
 from services.core.pose_bus import PoseBus
 from services.fixes import FirmwareFixes
 from services.lidar_service import LidarService
 from services.odom_service import OdomService
+from tests.services.mutex_holds import MutexHolds
 
 
 class TurnWorld:
@@ -59,29 +59,6 @@ class WallWorld:
 
     def tof_truth(self) -> tuple[list[float], list[bool]]:
         return self.dist, [True] * 64
-
-
-class MutexHolds(Monitor):
-    """Per-task hold intervals of g_i2cMutex and failed takes."""
-
-    def __init__(self) -> None:
-        self.since: dict[str, int] = {}
-        self.holds: list[tuple[str, int, int]] = []
-        self.failed: list[tuple[str, int]] = []
-
-    def api(self, t_ns: int, actor: Any, op: str, obj: Any, ok: bool, value: Any) -> None:
-        if getattr(obj, "name", None) != "g_i2cMutex" or actor is None:
-            return
-        if op == "take" and ok:
-            self.since[actor.name] = t_ns
-        elif op == "take":
-            self.failed.append((actor.name, t_ns))
-        elif op == "give" and actor.name in self.since:
-            self.holds.append((actor.name, self.since.pop(actor.name), t_ns))
-
-    def longest(self, task: str, after_ns: int = 0) -> float:
-        return max([(b - a) / 1e6 for n, a, b in self.holds if n == task and a >= after_ns],
-                   default=0.0)
 
 
 def boot(devices: list[Any], start: Callable[[PoseBus], Any], until_ms: float, *,
