@@ -10,15 +10,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from emu.kernel import caller_site as _site
 from emu.kernel import (
-    NS_PER_TICK,
     configMAX_PRIORITIES,
     configTICK_RATE_HZ,
     current_kernel,
     portMAX_DELAY,
     tskNO_AFFINITY,
 )
-from emu.kernel import caller_site as _site
 from emu.rtos_objects import EventGroup, PortMux, Queue, Semaphore
 from emu.timers import (
     esp_timer_create,
@@ -711,9 +710,6 @@ def cpu_us(us: float, jitter_us: int = 0) -> None:
     extra = k.choose("jitter", jitter_us + 1, k.current_task) if jitter_us else 0
     k.cpu_ns(int(round((us + extra) * 1000)))
 
-
-def ticks_to_ns(ticks: int) -> int:
-    return ticks * NS_PER_TICK
 
 
 __all__ = [n for n in globals() if not n.startswith("_")] + [

@@ -590,9 +590,6 @@ class Kernel:
 
     # ------------------------------------------------------------------ scheduling core
 
-    def _eligible(self, t: Task, cid: int) -> bool:
-        return t.affinity is None or t.affinity == cid
-
     def _select(self, core: Core) -> Task:
         """The first ready task of the highest priority this core may run (moved to the end)."""
         cid = core.id

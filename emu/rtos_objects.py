@@ -9,7 +9,7 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-from emu.kernel import BLOCKED, Kernel, Task, caller_site, portMAX_DELAY
+from emu.kernel import Kernel, Task, caller_site, portMAX_DELAY
 
 _IMMUTABLE = (int, float, bool, str, bytes, type(None), tuple, frozenset)
 
@@ -517,7 +517,3 @@ class PortMux:
     def __repr__(self) -> str:
         return f"<{self.name}>"
 
-
-def blocked_on(t: Task) -> Any:
-    """What ``t`` waits on, or None."""
-    return t.wait_obj if t.state == BLOCKED else None

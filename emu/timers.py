@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from emu.kernel import NS_PER_TICK, Kernel, current_kernel, portMAX_DELAY
+from emu.kernel import Kernel, current_kernel, portMAX_DELAY
 
 TIMER_TASK_PRIORITY = 1
 TIMER_TASK_STACK = 2048
@@ -301,6 +301,3 @@ def esp_timer_get_time() -> int:
     """Microseconds since boot."""
     return current_kernel().uptime_ns // 1000
 
-
-def ticks_to_ns(ticks: int) -> int:
-    return ticks * NS_PER_TICK

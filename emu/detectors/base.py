@@ -12,7 +12,7 @@ from typing import Any
 import emu
 from emu.errors import Finding
 from emu.hooks import Monitor
-from emu.kernel import _short
+from emu.kernel import short_path
 
 #: Severities in increasing order; "failure" findings (crash, misuse, deadlock) stop a run.
 SEVERITIES = ("warning", "error", "failure")
@@ -40,7 +40,7 @@ def port_site(skip: int = 1) -> str:
         except KeyError:
             fn = code.co_filename
             name = files[code] = None if fn.startswith(_EMU_DIR) or _GREENLET in fn \
-                else _short(fn)
+                else short_path(fn)
         if name is not None:
             return f"{name}:{f.f_lineno}"
         f = f.f_back

@@ -60,7 +60,7 @@ class TaskWatchdog(Detector):
                           f"(priority {hog.prio}) is running on core {core}", severity="error",
                           tasks=(hog.name,), task=hog.name, core=core)
                 return
-        if k._heap or any(c.runnable for c in k.cores):  # re-arm only while the run goes on
+        if k.has_pending_events or any(c.runnable for c in k.cores):  # only while the run goes on
             k.call_at(max(due, now + 1), self._check, core)
 
 
