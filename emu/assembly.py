@@ -15,8 +15,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from services.fixes import FirmwareFixes
-
 from devices import faults as F
 from devices.bmi270 import BMI270
 from devices.i2c_bus import I2CBus
@@ -27,6 +25,7 @@ from emu.choice import Strategy
 from emu.kernel import Kernel
 from emu.net import NetEndpoint
 from services.config.robot_config import ROBOT_CONFIG
+from services.fixes import FirmwareFixes
 from services.net.ws_codec import encode_control, encode_vector
 from world.scenario import Scenario, default_scenario
 from world.world import World
@@ -149,8 +148,12 @@ def build_robot(scenario: Scenario | None = None, *, seed: int | None = None,
     for dev in (bmi, tof, pca):
         bus.attach_device(dev)
     bus.attach(k)
-    for spec in scenario.faults:
-        bus.add_fault(make_fault(spec))
+    for i, spec in enumerate(scenario.faults):
+        try:
+            bus.add_fault(make_fault(spec))
+        except ValueError as e:
+            raise ValueError(f"faults[{i}] ({spec.device} {spec.kind} at {spec.t_ms} ms): "
+                             f"{e}") from e
     net = NetEndpoint(k)
     net.auto_connect.append(HOST_CLIENT)
     k.hw.update({"i2c0": bus, "world": world, "net": net})

@@ -68,7 +68,10 @@ def run_robot(args: argparse.Namespace, out: TextIO | None = None) -> int:
     if args.trace:
         recorder = make_recorder(args.trace)
         monitors.append(recorder)
-    robot = build_robot(scenario, seed=args.seed, fixes=fixes, monitors=monitors)
+    try:
+        robot = build_robot(scenario, seed=args.seed, fixes=fixes, monitors=monitors)
+    except ValueError as e:  # a scenario fault the bus cannot arm
+        raise CliError(f"bad scenario {args.scenario or 'default'}: {e}") from e
     duration = args.duration_ms if args.duration_ms is not None else scenario.duration_ms
     t0 = time.perf_counter()
     try:
