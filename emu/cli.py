@@ -22,7 +22,9 @@ class CliError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="bugbot-emu", description=__doc__)
+    p = argparse.ArgumentParser(
+        prog="bugbot-emu",
+        description="The BugBot firmware emulator: run the robot, trace it, explore schedules.")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMAND_MODULES:
         try:
