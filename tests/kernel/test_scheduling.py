@@ -163,7 +163,7 @@ def test_round_robin_among_equal_priorities_at_each_tick():
             runs.append((n, t))
     # each switch happens on a tick boundary, alternating X and Y
     assert [n for n, _ in runs[:6]] == ["X", "Y", "X", "Y", "X", "Y"]
-    assert all(t % 1_000_000 == 0 for _, t in runs[1:6])
+    assert [t for _, t in runs[1:6]] == [1_000_000, 2_000_000, 3_000_000, 4_000_000, 5_000_000]
 
 
 def test_core1_tick_phase_is_a_choice_point():
@@ -185,8 +185,10 @@ def test_core1_tick_phase_is_a_choice_point():
         run(program(log), until_ms=4, strategy=strategy)
         return [t for (a, _, t), (b, _, _) in zip(log[1:], log[:-1], strict=False) if a != b]
 
-    assert all(t % 1_000_000 == 0 for t in switch_times(None))
-    assert all(t % 1_000_000 == 400_000 for t in switch_times(Phase()))
+    nominal, shifted = switch_times(None), switch_times(Phase())
+    assert len(nominal) >= 3 and len(shifted) >= 3
+    assert all(t % 1_000_000 == 0 for t in nominal)
+    assert all(t % 1_000_000 == 400_000 for t in shifted)
 
 
 def test_taskyield_switches_to_equal_priority_only():

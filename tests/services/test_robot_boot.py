@@ -180,6 +180,7 @@ def test_motion_every_command_and_every_20_ms(fixed: Run) -> None:
     # idle: ulTaskNotifyTake(20 ms) after each ~3 ms PCA9685 write (so ~43 Hz, not 50 Hz)
     ends = [t / 1e6 for t in st.write_ns]
     waits = [w - max(e for e in ends if e <= w) for w in wakes if 8000 < w < 18000]
+    assert len(waits) > 100
     assert all(19.0 <= x <= 20.5 for x in waits), sorted(waits)[-3:]
 
 

@@ -122,6 +122,7 @@ def test_telemetry_pose_rate_order_and_battery() -> None:
     times = [t for t, _ in ps]
     assert times[0] == pytest.approx(t0 + 200e6, abs=1e6)
     gaps = [(b - a) / 1e6 for a, b in zip(times, times[1:], strict=False)]
+    assert len(gaps) >= 3
     assert all(abs(g - 200) <= 5 for g in gaps)
     seqs = [p.seq for _, p in ps]
     assert seqs == list(range(len(ps)))
@@ -149,6 +150,7 @@ def test_telemetry_catches_up_after_a_stall() -> None:
     after = [t for t in times if t > 2099]
     assert after[0] == pytest.approx(2100, abs=6)
     burst = [b - a for a, b in zip(after[:3], after[1:3], strict=False)]
+    assert len(burst) == 2
     assert all(4 <= g <= 6 for g in burst)  # one missed pose per 5 ms pass
 
 
