@@ -209,12 +209,10 @@ class TextCommand:
 Command = VectorCommand | ControlCommand | TextCommand
 
 
-@dataclass(frozen=True)
-class TimelineEntry:
-    """A host command at a virtual time."""
+class _AtTime:
+    """Something that happens at ``t_ms`` (milliseconds of virtual time)."""
 
     t_ms: float
-    command: Command
 
     @property
     def t_ns(self) -> int:
@@ -223,7 +221,15 @@ class TimelineEntry:
 
 
 @dataclass(frozen=True)
-class FaultSpec:
+class TimelineEntry(_AtTime):
+    """A host command at a virtual time."""
+
+    t_ms: float
+    command: Command
+
+
+@dataclass(frozen=True)
+class FaultSpec(_AtTime):
     """A device or bus fault to inject at a virtual time."""
 
     t_ms: float
@@ -233,11 +239,6 @@ class FaultSpec:
     count: int | None = None
     probability: float | None = None
     nth: int | None = None
-
-    @property
-    def t_ns(self) -> int:
-        """Time in integer nanoseconds."""
-        return round(self.t_ms * NS_PER_MS)
 
 
 @dataclass(frozen=True)

@@ -124,6 +124,17 @@ def _short(layout: Layout, have: int, need: int) -> Rejected:
     return Rejected(RejectReason.SHORT, f"{layout.name}: {have} bytes, body needs {need}")
 
 
+def _items(frame: bytes, layout: Layout, n: int) -> tuple[tuple, ...] | Rejected:
+    """The ``n`` fixed-size items that follow ``layout``'s header, or a SHORT rejection."""
+    item = layout.item
+    assert item is not None
+    start = layout.header.size
+    need = start + item.size * n
+    if len(frame) < need:
+        return _short(layout, len(frame), need)
+    return tuple(item.unpack_from(frame, start + item.size * i) for i in range(n))
+
+
 def pose_yaw_deg(yaw_rad: float) -> float:
     """PoseBus yaw (rad, [0, 2pi)) to the pose packet's degrees within +-180."""
     deg = f32(yaw_rad * 180.0 / math.pi)
@@ -199,14 +210,10 @@ class AprilTagsPacket:
         if bad:
             return bad
         _, seq, t_ms, n = APRILTAGS.header.unpack_from(frame)
-        item = APRILTAGS.item
-        assert item is not None
-        need = APRILTAGS.header.size + item.size * n
-        if len(frame) < need:
-            return _short(APRILTAGS, len(frame), need)
-        hits = tuple(AprilTagHit(*item.unpack_from(frame, APRILTAGS.header.size + item.size * i))
-                     for i in range(n))
-        return cls(seq, t_ms, hits)
+        items = _items(frame, APRILTAGS, n)
+        if isinstance(items, Rejected):
+            return items
+        return cls(seq, t_ms, tuple(AprilTagHit(*v) for v in items))
 
 
 @dataclass(frozen=True)
@@ -266,12 +273,9 @@ class Scan3DPacket:
         if bad:
             return bad
         _, seq, t_ms, n = SCAN3D.header.unpack_from(frame)
-        item = SCAN3D.item
-        assert item is not None
-        need = SCAN3D.header.size + item.size * n
-        if len(frame) < need:
-            return _short(SCAN3D, len(frame), need)
-        pts = tuple(item.unpack_from(frame, SCAN3D.header.size + item.size * i) for i in range(n))
+        pts = _items(frame, SCAN3D, n)
+        if isinstance(pts, Rejected):
+            return pts
         return cls(seq, t_ms, pts)
 
 
@@ -383,13 +387,9 @@ class MapDeltaPacket:
             return bad
         values = MAP_DELTA.header.unpack_from(frame)
         head, n = MapHeader(*values[1:-1]), values[-1]
-        item = MAP_DELTA.item
-        assert item is not None
-        need = MAP_DELTA.header.size + item.size * n
-        if len(frame) < need:
-            return _short(MAP_DELTA, len(frame), need)
-        changes = tuple(item.unpack_from(frame, MAP_DELTA.header.size + item.size * i)
-                        for i in range(n))
+        changes = _items(frame, MAP_DELTA, n)
+        if isinstance(changes, Rejected):
+            return changes
         return cls(head, changes)
 
 
