@@ -54,7 +54,7 @@ class HooksOnly(Monitor):
 
 
 for _name in ("on_start", "on_end", "task_create", "task_delete", "switch", "task_state",
-              "api", "wake", "crit", "isr", "event", "finding"):
+              "io_wait", "api", "wake", "crit", "isr", "event", "finding"):
     setattr(HooksOnly, _name, lambda self, *a: None)
 
 

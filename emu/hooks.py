@@ -8,6 +8,7 @@ pseudo-task (``actor.is_isr``), or ``None`` for kernel context (tick, timeouts).
 
 from __future__ import annotations
 
+from types import MethodType
 from typing import Any
 
 
@@ -31,6 +32,16 @@ class Monitor:
 
     def task_state(self, t_ns: int, task: Any, state: str, reason: str | None, obj: Any) -> None:
         """``task`` became "ready", "blocked" (with reason and object), "suspended" or "deleted"."""
+
+    def io_wait(self, t_ns: int, wake_ns: int, core: int, task: Any, idle: Any, reason: str,
+                obj: Any) -> None:
+        """``task`` waited for I/O from ``t_ns`` to ``wake_ns`` while ``core`` idled, nothing
+        else happening meanwhile (the kernel's I/O fast path). The default reports it as the
+        four events it stands for; a recorder may store it as one."""
+        self.task_state(t_ns, task, "blocked", reason, obj)
+        self.switch(t_ns, core, task, idle)
+        self.task_state(wake_ns, task, "ready", None, None)
+        self.switch(wake_ns, core, idle, task)
 
     def api(self, t_ns: int, actor: Any, op: str, obj: Any, ok: bool, value: Any) -> None:
         """An RTOS API event: op in take/give/timeout/send/receive/peek/overwrite/notify/
@@ -65,21 +76,27 @@ class Monitor:
 HOOKS: tuple[str, ...] = tuple(
     n for n, v in vars(Monitor).items() if callable(v) and not n.startswith("_"))
 
+#: hooks whose default implementation calls others: taken from a monitor that overrides any
+COMPOSITE: dict[str, tuple[str, ...]] = {"io_wait": ("task_state", "switch")}
+
+
+def _handles(m: Any, name: str) -> bool:
+    fn = getattr(m, name, None)
+    return fn is not None and getattr(fn, "__func__", None) is not getattr(Monitor, name) \
+        and not getattr(fn, "noop_hook", False)
+
 
 class HookTable:
     """Per hook, the callables of the monitors that implement it.
 
     Monitor's own no-ops, and any callable marked ``noop_hook = True``, are left out, so an
-    event nobody handles costs one empty loop.
+    event nobody handles costs one empty loop. A :data:`COMPOSITE` hook is taken from every
+    monitor that handles it or any of the hooks its default calls.
     """
 
     def __init__(self, monitors: tuple[Any, ...]) -> None:
         for name in HOOKS:
-            base = getattr(Monitor, name)
-            fns = []
-            for m in monitors:
-                fn = getattr(m, name, None)
-                if fn is not None and getattr(fn, "__func__", None) is not base \
-                        and not getattr(fn, "noop_hook", False):
-                    fns.append(fn)
-            setattr(self, name, tuple(fns))
+            parts = (name, *COMPOSITE.get(name, ()))
+            fns = tuple(getattr(m, name, None) or MethodType(getattr(Monitor, name), m)
+                        for m in monitors if any(_handles(m, n) for n in parts))
+            setattr(self, name, fns)

@@ -613,26 +613,18 @@ class Kernel:
         t.state = RUNNING
         cid = core.id
         t.core = cid
-        t.last_core = cid
         now = self.now_ns
-        idle = t.is_idle
-        if idle:
+        self._hash = hash((self._hash, now, cid, t.id))
+        if t.is_idle:
             core.runnable = False
             core.idle_since = now
-        elif t.cost_left:
-            core.runnable = False
-            self._start_cost(t)
-        elif core.spin_mux is not None:
-            core.runnable = False
         else:
-            core.runnable = True
-        self._hash = hash((self._hash, now, cid, t.id))
-        if prev is not t:
-            hooks = self._h.switch
-            if hooks:
-                for hook in hooks:
-                    hook(now, cid, prev, t)
-        if not idle:
+            t.last_core = cid
+            if t.cost_left:
+                core.runnable = False
+                self._start_cost(t)
+            else:
+                core.runnable = core.spin_mux is None
             dq = self.ready[t.prio]
             if len(dq) > 1:  # _check_rr, inline
                 ev = core.tick_ev
@@ -641,6 +633,11 @@ class Kernel:
                         if o.state == READY and (o.affinity is None or o.affinity == cid):
                             self._arm_rr_tick(core)
                             break
+        if prev is not t:
+            hooks = self._h.switch
+            if hooks:
+                for hook in hooks:
+                    hook(now, cid, prev, t)
 
     def _undispatch(self, core: Core) -> None:
         t = core.current
@@ -692,6 +689,15 @@ class Kernel:
         self._preempt_for(t, waker_core)
 
     def _preempt_for(self, t: Task, waker_core: int | None = None) -> None:
+        aff = t.affinity
+        if aff is not None:  # pinned: only its core to consider, whoever woke it
+            core = self.cores[aff]
+            cur = core.current
+            if t.prio > cur.prio or cur.is_idle:
+                self._yield_core(core, t)
+            else:
+                self._check_rr(core)
+            return
         if waker_core is None:
             if self._isr_core is not None:
                 waker_core = self._isr_core.id
@@ -700,19 +706,15 @@ class Kernel:
             else:
                 waker_core = 0
         order = (waker_core, 1 - waker_core)
-        aff = t.affinity
         cores = self.cores
         for cid in order:
-            if aff is not None and aff != cid:
-                continue
             core = cores[cid]
             cur = core.current
             if t.prio > cur.prio or cur.is_idle:
                 self._yield_core(core, t)
                 return
         for cid in order:
-            if aff is None or aff == cid:
-                self._check_rr(cores[cid])
+            self._check_rr(cores[cid])
 
     def _yield_core(self, core: Core, woken: Task | None = None) -> None:
         """Make ``core`` reselect: now if it is not executing code, else at the next chance.
@@ -940,17 +942,12 @@ class Kernel:
 
     def _skip_io(self, t: Task, core: Core, wake: int, reason: str, obj: Any) -> None:
         """An I/O wait with nothing in between: the core idles until ``wake``, then resumes
-        ``t``; the monitors see the same states and switches as on the slow path."""
-        if self._mon:
+        ``t``; the monitors see (as ``io_wait``) the states and switches of the slow path."""
+        hooks = self._h.io_wait
+        if hooks:
             now = self.now_ns
-            for hook in self._h.task_state:
-                hook(now, t, BLOCKED, reason, obj)
-            for hook in self._h.switch:
-                hook(now, core.id, t, core.idle)
-            for hook in self._h.task_state:
-                hook(wake, t, READY, None, None)
-            for hook in self._h.switch:
-                hook(wake, core.id, core.idle, t)
+            for hook in hooks:
+                hook(now, wake, core.id, t, core.idle, reason, obj)
         self._hash = hash((self._hash, wake, core.id, t.id))
         self.now_ns = wake
 
@@ -1006,7 +1003,6 @@ class Kernel:
             me = self._cur
             if idle.is_idle and not (core.crit or core.sched_suspended or core.in_isr) and (
                     me is None or me.core != aff or self._isr_core is not None):
-                t.state = READY
                 self.ready[t.prio].append(t)
                 self._mask |= 1 << t.prio
                 idle.state = READY

@@ -142,19 +142,17 @@ class Semaphore(KObject):
         if self.count > 0:  # uncontended: the first pass of the loop below
             self._acquire(me)
             return True
-        deadline = None
-        while True:
+        left = ticks
+        forever = ticks >= portMAX_DELAY
+        deadline = 0 if forever else k.tick_now() + ticks
+        while True:  # FreeRTOS's retry loop: a woken taker takes again when it runs
             if self.count > 0:
                 self._acquire(me)
                 return True
-            left = ticks if ticks >= portMAX_DELAY or deadline is None else remaining(
-                k, ticks, deadline)
             if left == 0:
                 if self.k._mon:
                     self._api("take", False, self.count)
                 return False
-            if deadline is None:
-                deadline = k.tick_now() + ticks
             if self.is_mutex and self.holder is me:
                 k._misuse(f"task '{me.name}' takes {self.describe()} it already holds "
                           f"(deadlock: FreeRTOS mutexes are not recursive)")
@@ -163,6 +161,8 @@ class Semaphore(KObject):
                 k.set_priority(self.holder, me.prio)  # priority inheritance, holder only
             self.takers.add(me)
             k.block("take", self, left, True)
+            if not forever:
+                left = max(0, deadline - k.tick_now())
 
     def _acquire(self, me: Task | None) -> None:
         self.count -= 1

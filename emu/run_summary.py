@@ -68,6 +68,19 @@ class RunSummary(Monitor):
         if nxt is not None and not nxt.is_idle:
             self._run_since[core] = t_ns
 
+    def io_wait(self, t_ns: int, wake_ns: int, core: int, task: Any, idle: Any, reason: str,
+                obj: Any) -> None:
+        """The four events of an I/O wait on the kernel's fast path, in one call."""
+        st = self.tasks.get(task.id)
+        since = self._run_since.pop(core, None)
+        if st is not None:
+            if since is not None:
+                st.cpu_ns += t_ns - since
+            if reason not in IO_REASONS:
+                st.activations.append(wake_ns)
+        self._blocked_on.pop(task.id, None)
+        self._run_since[core] = wake_ns
+
     def event(self, t_ns: int, actor: Any, kind: str, fields: dict[str, Any]) -> None:
         if kind == "overrun" and actor is not None and actor.id in self.tasks:
             self.tasks[actor.id].overruns += 1

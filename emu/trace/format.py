@@ -44,7 +44,7 @@ from array import array
 from typing import IO, Any
 
 MAGIC = b"BBTRACE\n"
-VERSION = 1
+VERSION = 2
 NONE = -(1 << 63)  # an absent integer value
 NO_TASK = -(1 << 40)  # "no task" (kernel context) where a record names a task
 INT_MIN, INT_MAX = -(1 << 63) + 1, (1 << 63) - 1
@@ -73,8 +73,9 @@ RECORDS: dict[int, tuple[str, tuple[str, ...]]] = {
 READY, BLOCKED, SUSPENDED, DELETED, RUNNING, NEW = range(6)
 
 # on-disk variants (codes 0..12 are stored as in RECORDS except STATE, API, CRIT and ISR,
-# which on disk mean: blocked, succeeded, enter, enter)
-W_READY, W_SUSPENDED, W_DELETED, W_API_FAIL, W_CRIT_EXIT, W_ISR_EXIT = range(13, 19)
+# which on disk mean: blocked, succeeded, enter, enter); W_IO_WAIT stands for four records:
+# the task blocked and the core switched to its idle task at t_ns, then the reverse at wake_ns
+W_READY, W_SUSPENDED, W_DELETED, W_API_FAIL, W_CRIT_EXIT, W_ISR_EXIT, W_IO_WAIT = range(13, 20)
 #: disk code -> (stored words after ``code, t_ns``, the logical record it expands to)
 DISK: dict[int, tuple[tuple[str, ...], str]] = {
     **{c: (f, n) for c, (n, f) in RECORDS.items()},
@@ -88,6 +89,8 @@ DISK: dict[int, tuple[tuple[str, ...], str]] = {
     W_API_FAIL: (("actor", "op", "obj", "value"), "api ok=0"),
     W_CRIT_EXIT: (("core", "mux"), "crit enter=0 spin_ns=0"),
     W_ISR_EXIT: (("core", "name"), "isr enter=0"),
+    W_IO_WAIT: (("task", "reason", "obj", "core", "idle", "wake_ns"),
+                "state blocked, switch to idle; at wake_ns: state ready, switch back"),
 }
 #: number of stored words after ``code, t_ns``, per disk code
 LENGTHS: tuple[int, ...] = tuple(len(DISK[c][0]) for c in range(len(DISK)))

@@ -217,7 +217,7 @@ class Trace:
         lengths = F.LENGTHS
         expand = _EXPAND
         task_pos = _TASK_POS
-        EVENT = F.EVENT
+        EVENT, IO_WAIT = F.EVENT, F.W_IO_WAIT
         ids = self._ids
         m: dict[int, int] = ids.get(0, {})
         for payload, z, fpayload in self._payloads():
@@ -237,6 +237,15 @@ class Trace:
                         yield (EVENT, w[i + 1], m.get(w[i + 2], -1), S[w[i + 3]], d)
                         nf += 1
                         i += 4
+                        continue
+                    if code == IO_WAIT:
+                        t, task, r, o, core, idle, wake = w[i + 1:i + 8]
+                        task, idle = m.get(task, -1), m.get(idle, -1)
+                        yield (F.STATE, t, task, F.BLOCKED, r, o)
+                        yield (F.SWITCH, t, core, idle)
+                        yield (F.STATE, wake, task, F.READY, -1, -1)
+                        yield (F.SWITCH, wake, core, task)
+                        i += 8
                         continue
                     size = lengths[code] + 2
                     x = expand.get(code)

@@ -26,7 +26,7 @@ _EVENT, _CREATE, _DELETE, _PRIO = F.EVENT, F.CREATE, F.DELETE, F.PRIO
 _STATE_DISK = F.STATE_DISK
 _BLOCKED_W, _READY_W = F.STATE, F.W_READY
 _API_FAIL, _CRIT_EXIT, _ISR_EXIT = F.W_API_FAIL, F.W_CRIT_EXIT, F.W_ISR_EXIT
-_NONE, _NO_TASK = F.NONE, F.NO_TASK
+_NONE, _NO_TASK, _IO_WAIT = F.NONE, F.NO_TASK, F.W_IO_WAIT
 _SCALAR = frozenset((int, float, str, bool, type(None)))
 
 
@@ -281,6 +281,29 @@ class Recorder(Monitor):
             if o is None:
                 o = self._obj(obj)
         buf += (_BLOCKED_W, t_ns, a, r, o)
+        if len(buf) >= self._limit:
+            self._flush()
+
+    def io_wait(self, t_ns: int, wake_ns: int, core: int, task: Any, idle: Any, reason: str,
+                obj: Any) -> None:
+        a = task.id
+        pr = self._prio
+        if a >= len(pr) or task.prio != pr[a] or task is self._woken:
+            Monitor.io_wait(self, t_ns, wake_ns, core, task, idle, reason, obj)
+            return
+        r = self._sget(reason)
+        if r is None:
+            r = self._str(reason)
+        o = -1
+        if obj is not None:
+            try:
+                o = self._oget(obj)
+            except TypeError:
+                o = None
+            if o is None:
+                o = self._obj(obj)
+        buf = self._buf
+        buf += (_IO_WAIT, t_ns, a, r, o, core, idle.id, wake_ns)
         if len(buf) >= self._limit:
             self._flush()
 

@@ -264,3 +264,54 @@ def test_attach_during_a_run():
     assert "late" in trace.task_labels
     switches = [ev for ev in trace.events() if ev[0] == F.SWITCH]
     assert switches and all(ev[3] >= 0 for ev in switches)
+
+
+class _Expanded(Recorder):
+    """A recorder storing each I/O wait as the four records it stands for (the reference)."""
+
+    io_wait = Monitor.io_wait
+
+
+def _io_prog(boost: bool):
+    """"io" (core 0) does I/O waits with nothing else due; with ``boost`` a higher-priority
+    task on core 1 waits on the mutex "io" holds, so "io" waits at an inherited priority."""
+    from emu.freertos import portMAX_DELAY, xSemaphoreCreateMutex, xSemaphoreGive, xSemaphoreTake
+    from emu.kernel import current_kernel
+
+    def prog():
+        m = xSemaphoreCreateMutex()
+
+        def io(_):
+            while True:
+                xSemaphoreTake(m, portMAX_DELAY)
+                for _ in range(6):
+                    current_kernel().block_ns(200_000, "i2c", "bus0")
+                    cpu_us(50)
+                xSemaphoreGive(m)
+                vTaskDelay(1)
+
+        def high(_):
+            while True:
+                vTaskDelay(1)
+                xSemaphoreTake(m, portMAX_DELAY)
+                xSemaphoreGive(m)
+        xTaskCreatePinnedToCore(io, "io", 2048, None, 2, None, 0)
+        if boost:
+            xTaskCreatePinnedToCore(high, "high", 2048, None, 6, None, 1)
+    return prog
+
+
+@pytest.mark.parametrize("boost", [False, True])
+def test_io_wait_is_stored_as_one_record_and_reads_back_as_four(boost):
+    log, compact, expanded = Log(), Recorder(), _Expanded()
+    _run(_io_prog(boost), 10, log, compact, expanded)
+    a, b = compact.close(), expanded.close()
+    assert list(a.events()) == list(b.events())
+    assert decoded(a) == log.calls
+    io = a.task_labels.index("io")
+    waits = [ev for ev in a.events() if ev[0] == F.STATE and ev[2] == io and a.s(ev[4]) == "i2c"]
+    assert len(waits) >= 20
+    # each fast-path wait: 8 words instead of 16 (blocked 5, switch 4, ready 3, switch 4)
+    assert compact.n_words <= expanded.n_words - 6 * len(waits)
+    if boost:
+        assert any(ev[0] == F.PRIO and ev[2] == io and ev[3] == 6 for ev in a.events())
