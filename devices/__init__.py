@@ -1,7 +1,7 @@
 """Hardware seen from the chip side, register level, as the firmware's drivers drive it.
 
 * `i2c_bus`  - the I2C bus: 7-bit addresses, bus time from the SCL clock plus a per-transaction
-  driver overhead, faults, conflict checks, `k.event("i2c", ...)` per transaction;
+  driver overhead, faults, conflict checks, `k.i2c_event(...)` per transaction;
 * `faults`   - address/data NACK, timeout, SDA stuck (cleared by bit-banged clocks), corrupted
   reads, power loss; triggered at a time, on the n-th transaction or with a seeded chance;
 * `regs`     - register maps declared as data;

@@ -86,6 +86,7 @@ REGS = (
 TRAPS = (0x26, 0x5E)
 CMD_SOFTRESET = 0xB6
 DATA_LO, DATA_HI = 0x03, 0x1B          # STATUS .. SENSORTIME_2 (shadowed burst)
+_DATA = struct.Struct("<hhhhhh")       # ACC_X .. GYR_Z at 0x0C
 
 
 @dataclass
@@ -254,7 +255,11 @@ class BMI270(I2CDevice):
             self._refresh_temp(t_ns)
         if p < 0x40 and end > 0x30:
             vals[0x30:0x40] = self._pages[vals[0x2F] & 7]
-        trap = next((tr for tr in TRAPS if p <= tr < end), None)
+        for trap in TRAPS:
+            if p <= trap < end:
+                break
+        else:
+            trap = None
         if trap is not None:
             out = bytes(vals[p:trap + 1]) + bytes([vals[trap]]) * (end - trap - 1)
         elif end <= 256:
@@ -360,7 +365,7 @@ class BMI270(I2CDevice):
                     status |= 0x80
                 self._acc_k_read = k
         vals[0x03] = status
-        struct.pack_into("<hhhhhh", vals, 0x0C, *self._acc_raw, *self._gyr_raw)
+        _DATA.pack_into(vals, 0x0C, *self._acc_raw, *self._gyr_raw)
         st &= 0xFFFFFF
         vals[0x18] = st & 0xFF
         vals[0x19] = (st >> 8) & 0xFF

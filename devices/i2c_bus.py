@@ -24,8 +24,8 @@ Checks: a transaction whose wire time overlaps the previous one (two controllers
 bypassed) is reported with `k.report("bus_conflict", ...)` and serialised after it; a read that
 continues a register pointer set by a different task (firmware bypassing the bus mutex between
 the pointer write and the read) is reported as a `bus_conflict` too. Every transaction is sent to
-`k.event("i2c", bus, addr, rw, nbytes, start_ns, dur_ns, result)`; a write-read gives a "w" and an
-"r" event.
+`k.i2c_event(bus, addr, rw, nbytes, start_ns, dur_ns, result)` (an "i2c" event for monitors that
+take only events); a write-read gives a "w" and an "r" event.
 """
 
 from __future__ import annotations
@@ -113,6 +113,18 @@ class I2CDevice:
             self.on_power_off(t)
 
 
+class _BitTimes(dict[int, int]):
+    """Durations in ns of n bit times at one SCL clock, round(n * 1e9 / freq_hz), memoised."""
+
+    def __init__(self, freq_hz: float) -> None:
+        super().__init__()
+        self.freq_hz = freq_hz
+
+    def __missing__(self, bits: int) -> int:
+        ns = self[bits] = round(bits * (1e9 / self.freq_hz))
+        return ns
+
+
 class _Stuck:
     __slots__ = ("addr", "clocks_left", "since_ns")
 
@@ -152,6 +164,7 @@ class I2CBus:
         self._scl_level = 1
         self._rng: random.Random | None = None
         self.on_transaction: Callable[[I2CRecord], None] | None = None
+        self._bit_ns = _BitTimes(freq_hz)
 
     # ---- assembly -------------------------------------------------------------------------
     def attach_device(self, dev: I2CDevice, addresses: tuple[int, ...] | None = None) -> I2CDevice:
@@ -227,37 +240,39 @@ class I2CBus:
         if start < self.busy_until:
             self._conflict_overlap(addr, start, task)
             start = self.busy_until
-        bt = 1e9 / self.freq_hz
-        fired: dict[str, F.Fault] | None = None
-        if self.faults:
-            fired = self._fire(addr, wdata, rlen, start)
-        # ---- a device holds SDA low: START cannot be generated (arbitration lost -> timeout)
-        if self._stuck is not None or (fired and F.SDA_STUCK in fired):
-            if self._stuck is None:
-                f = fired[F.SDA_STUCK]  # type: ignore[index]
-                self._stuck = _Stuck(addr, f.clocks, start)
-                self._event("i2c_sda_stuck", addr=addr, clocks=f.clocks)
-            dur = round(10 * bt)
-            self._finish_segment(addr, "w" if wdata is not None else "r", b"", start, dur,
-                                 TIMEOUT, task)
-            if self.auto_clear:
-                self._release(start + dur)
-            return TIMEOUT, b"", start - now_ns + dur
-        if fired and F.POWER_LOSS in fired:
-            f = fired[F.POWER_LOSS]
-            self._power_off(f.addr if f.addr is not None else addr, start, f.duration_ns)
+        ns = self._bit_ns
+        if ns.freq_hz != self.freq_hz:
+            ns = self._bit_ns = _BitTimes(self.freq_hz)
+        fired = self._fire(addr, wdata, rlen, start) if self.faults else None
+        if fired is not None or self._stuck is not None:
+            fired = fired or {}
+            # ---- a device holds SDA low: START cannot be generated (arbitration lost -> timeout)
+            if self._stuck is not None or F.SDA_STUCK in fired:
+                if self._stuck is None:
+                    f = fired[F.SDA_STUCK]
+                    self._stuck = _Stuck(addr, f.clocks, start)
+                    self._event("i2c_sda_stuck", addr=addr, clocks=f.clocks)
+                dur = ns[10]
+                self._finish_segment(addr, "w" if wdata is not None else "r", b"", start, dur,
+                                     TIMEOUT, task)
+                if self.auto_clear:
+                    self._release(start + dur)
+                return TIMEOUT, b"", start - now_ns + dur
+            if F.POWER_LOSS in fired:
+                f = fired[F.POWER_LOSS]
+                self._power_off(f.addr if f.addr is not None else addr, start, f.duration_ns)
         dev = self.devices.get(addr)
-        code = OK
         bits = 1                                            # START
+        rdata = b""
         # ---- write part
         if wdata is not None:
             bits += 9
             if (dev is None or not dev.powered or not dev.i2c_present(addr, start)
                     or (fired and F.ADDR_NACK in fired and fired[F.ADDR_NACK].rw != "r")):
-                return self._end(addr, "w", b"", start, bits + 1, bt, NACK_ADDR, now_ns, task,
+                return self._end(addr, "w", b"", start, bits + 1, ns, NACK_ADDR, now_ns, task,
                                  timeout_ns)
             if fired and F.TIMEOUT in fired:
-                r = self._stretch(addr, "w", start, bits, bt, fired[F.TIMEOUT], now_ns, task,
+                r = self._stretch(addr, "w", start, bits, ns, fired[F.TIMEOUT], now_ns, task,
                                   timeout_ns)
                 if r is not None:
                     return r
@@ -269,79 +284,70 @@ class I2CBus:
                 deliver = wdata[:nack_at]
             else:
                 deliver = wdata
-            acked = dev.i2c_write(addr, deliver, start + round((bits + 9 * len(deliver)) * bt))
+            acked = dev.i2c_write(addr, deliver, start + ns[bits + 9 * len(deliver)])
             if acked < len(deliver):
                 nack_at = acked
             if nack_at is not None:
                 bits += 9 * (nack_at + 1)
                 self._ptr_owner[addr] = task
-                return self._end(addr, "w", wdata[:nack_at + 1], start, bits + 1, bt, NACK_DATA,
+                return self._end(addr, "w", wdata[:nack_at + 1], start, bits + 1, ns, NACK_DATA,
                                  now_ns, task, timeout_ns)
             bits += 9 * n
             if n:
                 self._ptr_owner[addr] = task
-            if not rlen:
-                dur = round((bits + 1) * bt)
-                end = start + dur
-                if timeout_ns is not None and end - now_ns > timeout_ns:
-                    return self._end(addr, "w", wdata, start, bits + 1, bt, OK, now_ns, task,
-                                     timeout_ns)
-                self.n_segments += 1
-                self.busy_ns += dur
-                self.busy_until = end
-                k = self.kernel
-                h = getattr(k, "_h", None)  # kernel hooks: any event handler? (a fake: monitors)
-                if k is not None and (h.event if h is not None else k.monitors):
-                    k.event("i2c", bus=self.name, addr=addr, rw="w", nbytes=n, start_ns=start,
-                            dur_ns=dur, result="ok")
-                if self.record or self.on_transaction is not None:
-                    self._record(addr, "w", wdata, start, dur, OK, task)
-                return OK, b"", end - now_ns
-            # split: the write segment is recorded now, the read continues after Sr
-            wdur = round(bits * bt)
-            self._finish_segment(addr, "w", wdata, start, wdur, OK, task)
-            start += wdur
-            bits = 1                                        # repeated START
+            if rlen:
+                # split: the write segment is recorded now, the read continues after Sr
+                wdur = ns[bits]
+                self._finish_segment(addr, "w", wdata, start, wdur, OK, task)
+                start += wdur
+                bits = 1                                    # repeated START
         # ---- read part
-        bits += 9
-        if (dev is None or not dev.powered or not dev.i2c_present(addr, start)
-                or (fired and F.ADDR_NACK in fired
-                    and (wdata is None or fired[F.ADDR_NACK].rw == "r"))):
-            return self._end(addr, "r", b"", start, bits + 1, bt, NACK_ADDR, now_ns, task,
-                             timeout_ns)
-        if wdata is None:
-            if fired and F.TIMEOUT in fired:
-                r = self._stretch(addr, "r", start, bits, bt, fired[F.TIMEOUT], now_ns, task,
-                                  timeout_ns)
-                if r is not None:
-                    return r
-                start += fired[F.TIMEOUT].stretch_ns or 0
-            owner = self._ptr_owner.get(addr)
-            if owner is not task and owner is not None and task is not None:
-                self._conflict_interleave(addr, owner, task, start)
-        self._ptr_owner[addr] = task
-        rdata = dev.i2c_read(addr, rlen, start + round(bits * bt))
-        if fired and F.CORRUPT in fired:
-            rdata = self._corrupt(rdata, fired[F.CORRUPT])
-        bits += 9 * rlen + 1
-        return self._end(addr, "r", rdata, start, bits, bt, code, now_ns, task, timeout_ns,
-                         rdata)
+        if wdata is None or rlen:
+            bits += 9
+            if (dev is None or not dev.powered or not dev.i2c_present(addr, start)
+                    or (fired and F.ADDR_NACK in fired
+                        and (wdata is None or fired[F.ADDR_NACK].rw == "r"))):
+                return self._end(addr, "r", b"", start, bits + 1, ns, NACK_ADDR, now_ns, task,
+                                 timeout_ns)
+            if wdata is None:
+                if fired and F.TIMEOUT in fired:
+                    r = self._stretch(addr, "r", start, bits, ns, fired[F.TIMEOUT], now_ns, task,
+                                      timeout_ns)
+                    if r is not None:
+                        return r
+                    start += fired[F.TIMEOUT].stretch_ns or 0
+                owner = self._ptr_owner.get(addr)
+                if owner is not task and owner is not None and task is not None:
+                    self._conflict_interleave(addr, owner, task, start)
+            self._ptr_owner[addr] = task
+            rdata = dev.i2c_read(addr, rlen, start + ns[bits])
+            if fired and F.CORRUPT in fired:
+                rdata = self._corrupt(rdata, fired[F.CORRUPT])
+            bits += 9 * rlen
+            rw, data = "r", rdata
+        else:
+            rw, data = "w", wdata
+        # ---- STOP: the last segment ends (unless the Wire timeout cut it first)
+        bits += 1
+        dur = ns[bits]
+        end = start + dur
+        if timeout_ns is not None and end - now_ns > timeout_ns:
+            return self._end(addr, rw, data, start, bits, ns, OK, now_ns, task, timeout_ns)
+        self._finish_segment(addr, rw, data, start, dur, OK, task)
+        return OK, rdata, end - now_ns
 
     # ---- helpers --------------------------------------------------------------------------
-    def _end(self, addr: int, rw: str, data: bytes, start: int, bits: int, bt: float, code: int,
-             now_ns: int, task: Any, timeout_ns: int | None,
-             rdata: bytes = b"") -> tuple[int, bytes, int]:
-        dur = round(bits * bt)
+    def _end(self, addr: int, rw: str, data: bytes, start: int, bits: int, ns: _BitTimes,
+             code: int, now_ns: int, task: Any,
+             timeout_ns: int | None) -> tuple[int, bytes, int]:
+        dur = ns[bits]
         end = start + dur
         if timeout_ns is not None and end - now_ns > timeout_ns:
             code = TIMEOUT
             end = now_ns + timeout_ns
             dur = max(0, end - start)
-            rdata = b""
         self._finish_segment(addr, rw, data, start, dur, code, task)
-        if code != OK:
-            rdata = b""
-        return code, rdata, end - now_ns
+        return code, b"", end - now_ns
 
     def _finish_segment(self, addr: int, rw: str, data: bytes, start: int, dur: int, code: int,
                         task: Any) -> None:
@@ -349,10 +355,9 @@ class I2CBus:
         self.busy_ns += dur
         self.busy_until = start + dur
         k = self.kernel
-        h = getattr(k, "_h", None)  # kernel hooks: any event handler? (a fake: monitors)
-        if k is not None and (h.event if h is not None else k.monitors):
-            k.event("i2c", bus=self.name, addr=addr, rw=rw, nbytes=len(data), start_ns=start,
-                    dur_ns=dur, result=RESULT_NAMES[code])
+        h = getattr(k, "_h", None)  # kernel hooks: any i2c handler? (a fake: monitors)
+        if k is not None and (h.i2c if h is not None else k.monitors):
+            k.i2c_event(self.name, addr, rw, len(data), start, dur, RESULT_NAMES[code])
         if self.record or self.on_transaction is not None:
             self._record(addr, rw, data, start, dur, code, task)
 
@@ -364,11 +369,11 @@ class I2CBus:
         if self.on_transaction is not None:
             self.on_transaction(rec)
 
-    def _stretch(self, addr: int, rw: str, start: int, bits: int, bt: float, f: F.Fault,
+    def _stretch(self, addr: int, rw: str, start: int, bits: int, ns: _BitTimes, f: F.Fault,
                  now_ns: int, task: Any, timeout_ns: int | None) -> tuple[int, bytes, int] | None:
         stretch = f.stretch_ns
         limit = timeout_ns if timeout_ns is not None else 1_000_000_000
-        if stretch is not None and (start - now_ns) + round(bits * bt) + stretch < limit:
+        if stretch is not None and (start - now_ns) + ns[bits] + stretch < limit:
             return None
         end = now_ns + limit
         self._finish_segment(addr, rw, b"", start, max(0, end - start), TIMEOUT, task)

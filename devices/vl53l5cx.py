@@ -24,6 +24,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from devices.i2c_bus import I2CDevice
 
 VL53L5CX_ADDR = 0x29
@@ -158,6 +160,16 @@ class Vl53Errors:
     def ideal(cls) -> Vl53Errors:
         """No noise, no dropout, 4 m range, all status 5."""
         return cls(4000.0, 4000.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0)
+
+
+def _floats(zones: Any) -> list[float]:
+    """Per-zone values (an array or a sequence) as Python floats."""
+    return np.asarray(zones, dtype=float).tolist()
+
+
+def _bools(zones: Any) -> list[bool]:
+    """Per-zone flags (an array or a sequence) as Python bools."""
+    return np.asarray(zones, dtype=bool).tolist()
 
 
 def _downsample(dist: list[float], valid: list[bool], sig: list[float] | None,
@@ -611,11 +623,11 @@ class VL53L5CX(I2CDevice):
             reading = getattr(w, "tof_reading", None) if e is None else None
             if reading is not None:          # the world applies noise, limits and dropouts
                 r = reading()
-                dist, valid = list(map(float, r.dist_mm)), list(map(bool, r.valid))
-                sig, edge = list(map(float, r.sigma_mm)), list(map(bool, r.edge))
+                dist, valid = _floats(r.dist_mm), _bools(r.valid)
+                sig, edge = _floats(r.sigma_mm), _bools(r.edge)
             else:
                 d0, v0 = w.tof_truth()
-                dist, valid = list(map(float, d0)), list(map(bool, v0))
+                dist, valid = _floats(d0), _bools(v0)
         else:
             dist, valid = [0.0] * 64, [False] * 64
         if e is None:

@@ -69,6 +69,14 @@ class Monitor:
     def event(self, t_ns: int, actor: Any, kind: str, fields: dict[str, Any]) -> None:
         """A device, bus or user event (``kind`` "i2c", "marker", "range", "counter", ...)."""
 
+    def i2c(self, t_ns: int, actor: Any, bus: str, addr: int, rw: str, nbytes: int,
+            start_ns: int, dur_ns: int, result: str) -> None:
+        """An I2C transaction segment (``rw`` "w" or "r"; ``result`` "ok", "nack_addr", ...).
+        The default reports it as the ``event`` of kind "i2c" with these fields."""
+        self.event(t_ns, actor, "i2c", {"bus": bus, "addr": addr, "rw": rw, "nbytes": nbytes,
+                                        "start_ns": start_ns, "dur_ns": dur_ns,
+                                        "result": result})
+
     def finding(self, finding: Any) -> None:
         """A finding was reported."""
 
@@ -77,7 +85,7 @@ HOOKS: tuple[str, ...] = tuple(
     n for n, v in vars(Monitor).items() if callable(v) and not n.startswith("_"))
 
 #: hooks whose default implementation calls others: taken from a monitor that overrides any
-COMPOSITE: dict[str, tuple[str, ...]] = {"io_wait": ("task_state", "switch")}
+COMPOSITE: dict[str, tuple[str, ...]] = {"io_wait": ("task_state", "switch"), "i2c": ("event",)}
 
 
 def _handles(m: Any, name: str) -> bool:

@@ -1267,6 +1267,15 @@ class Kernel:
             for hook in hooks:
                 hook(self.now_ns, a, kind, fields)
 
+    def i2c_event(self, bus: str, addr: int, rw: str, nbytes: int, start_ns: int, dur_ns: int,
+                  result: str) -> None:
+        """An I2C transaction segment for the monitors and the trace (an "i2c" event)."""
+        hooks = self._h.i2c
+        if hooks:
+            a = self.actor
+            for hook in hooks:
+                hook(self.now_ns, a, bus, addr, rw, nbytes, start_ns, dur_ns, result)
+
     def access(self, cell: Any, write: bool, site: str) -> None:
         """An instrumented shared access: a scheduling point, reported to the monitors."""
         hooks = self._h.access

@@ -252,9 +252,10 @@ class TwoWire:
     def readBytes(self, n: int) -> bytes:
         """Up to n received bytes (Stream::readBytes without the wait)."""
         st = self._st()
-        out = st.rx[st.rx_idx:st.rx_idx + n]
-        st.rx_idx += len(out)
-        return bytes(out)
+        i = st.rx_idx
+        out = st.rx[i:i + n]
+        st.rx_idx = i + len(out)
+        return out if type(out) is bytes else bytes(out)
 
     def flush(self) -> None:
         """Drop both buffers."""

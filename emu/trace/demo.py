@@ -48,8 +48,7 @@ def _i2c(addr: int, rw: str, nbytes: int) -> None:
     """One I2C transaction on "i2c0": the event a bus model reports, and the wait."""
     k = current_kernel()
     dur = I2C_OVERHEAD_NS + (nbytes + 1) * I2C_BYTE_NS
-    k.event("i2c", bus="i2c0", addr=addr, rw=rw, nbytes=nbytes, start_ns=k.now_ns,
-            dur_ns=dur, result="ok")
+    k.i2c_event("i2c0", addr, rw, nbytes, k.now_ns, dur, "ok")
     k.block_ns(dur, "i2c", "i2c0")
 
 

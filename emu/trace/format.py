@@ -75,7 +75,11 @@ READY, BLOCKED, SUSPENDED, DELETED, RUNNING, NEW = range(6)
 # on-disk variants (codes 0..12 are stored as in RECORDS except STATE, API, CRIT and ISR,
 # which on disk mean: blocked, succeeded, enter, enter); W_IO_WAIT stands for four records:
 # the task blocked and the core switched to its idle task at t_ns, then the reverse at wake_ns
-W_READY, W_SUSPENDED, W_DELETED, W_API_FAIL, W_CRIT_EXIT, W_ISR_EXIT, W_IO_WAIT = range(13, 20)
+# and W_I2C is an EVENT of kind "i2c" with its fields in the words (strings interned)
+W_READY, W_SUSPENDED, W_DELETED, W_API_FAIL, W_CRIT_EXIT, W_ISR_EXIT, W_IO_WAIT, W_I2C = \
+    range(13, 21)
+#: the fields of an "i2c" EVENT, in order (W_I2C stores them after the actor)
+I2C_FIELDS: tuple[str, ...] = ("bus", "addr", "rw", "nbytes", "start_ns", "dur_ns", "result")
 #: disk code -> (stored words after ``code, t_ns``, the logical record it expands to)
 DISK: dict[int, tuple[tuple[str, ...], str]] = {
     **{c: (f, n) for c, (n, f) in RECORDS.items()},
@@ -91,6 +95,7 @@ DISK: dict[int, tuple[tuple[str, ...], str]] = {
     W_ISR_EXIT: (("core", "name"), "isr enter=0"),
     W_IO_WAIT: (("task", "reason", "obj", "core", "idle", "wake_ns"),
                 "state blocked, switch to idle; at wake_ns: state ready, switch back"),
+    W_I2C: (("actor", *I2C_FIELDS), 'event kind="i2c" with these fields'),
 }
 #: number of stored words after ``code, t_ns``, per disk code
 LENGTHS: tuple[int, ...] = tuple(len(DISK[c][0]) for c in range(len(DISK)))

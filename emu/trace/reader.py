@@ -217,7 +217,7 @@ class Trace:
         lengths = F.LENGTHS
         expand = _EXPAND
         task_pos = _TASK_POS
-        EVENT, IO_WAIT = F.EVENT, F.W_IO_WAIT
+        EVENT, IO_WAIT, I2C, i2c_keys = F.EVENT, F.W_IO_WAIT, F.W_I2C, F.I2C_FIELDS
         ids = self._ids
         m: dict[int, int] = ids.get(0, {})
         for payload, z, fpayload in self._payloads():
@@ -237,6 +237,13 @@ class Trace:
                         yield (EVENT, w[i + 1], m.get(w[i + 2], -1), S[w[i + 3]], d)
                         nf += 1
                         i += 4
+                        continue
+                    if code == I2C:
+                        t, a, b, addr, r, nb, start, dur, res = w[i + 1:i + 10]
+                        yield (EVENT, t, m.get(a, -1), "i2c",
+                               dict(zip(i2c_keys, (S[b], addr, S[r], nb, start, dur, S[res]),
+                                        strict=True)))
+                        i += 10
                         continue
                     if code == IO_WAIT:
                         t, task, r, o, core, idle, wake = w[i + 1:i + 8]

@@ -26,7 +26,7 @@ _EVENT, _CREATE, _DELETE, _PRIO = F.EVENT, F.CREATE, F.DELETE, F.PRIO
 _STATE_DISK = F.STATE_DISK
 _BLOCKED_W, _READY_W = F.STATE, F.W_READY
 _API_FAIL, _CRIT_EXIT, _ISR_EXIT = F.W_API_FAIL, F.W_CRIT_EXIT, F.W_ISR_EXIT
-_NONE, _NO_TASK, _IO_WAIT = F.NONE, F.NO_TASK, F.W_IO_WAIT
+_NONE, _NO_TASK, _IO_WAIT, _I2C = F.NONE, F.NO_TASK, F.W_IO_WAIT, F.W_I2C
 _SCALAR = frozenset((int, float, str, bool, type(None)))
 
 
@@ -369,6 +369,18 @@ class Recorder(Monitor):
         self._fields.append(fields)
         buf = self._buf
         buf += (_EVENT, t_ns, a, k)
+        if len(buf) >= self._limit:
+            self._flush()
+
+    def i2c(self, t_ns: int, actor: Any, bus: str, addr: int, rw: str, nbytes: int,
+            start_ns: int, dur_ns: int, result: str) -> None:
+        sget = self._sget
+        b, r, res = sget(bus), sget(rw), sget(result)
+        if b is None or r is None or res is None:
+            b, r, res = self._str(bus), self._str(rw), self._str(result)
+        buf = self._buf
+        buf += (_I2C, t_ns, _NO_TASK if actor is None else actor.id, b, addr, r, nbytes,
+                start_ns, dur_ns, res)
         if len(buf) >= self._limit:
             self._flush()
 

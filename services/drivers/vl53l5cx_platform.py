@@ -49,7 +49,9 @@ class SparkFun_VL53L5CX_IO:
         mv = memoryview(buffer)
         pos = 0
         while pos < bufferSize:
-            n = min(WR_CHUNK, bufferSize - pos)
+            n = bufferSize - pos
+            if n > WR_CHUNK:
+                n = WR_CHUNK
             w.beginTransmission(addr)
             w.write(reg >> 8 & 0xFF)
             w.write(reg & 0xFF)
@@ -71,7 +73,9 @@ class SparkFun_VL53L5CX_IO:
             return False
         pos = 0
         while pos < bufferSize:
-            n = min(RD_CHUNK, bufferSize - pos)
+            n = bufferSize - pos
+            if n > RD_CHUNK:
+                n = RD_CHUNK
             got = w.requestFrom(addr, n)
             if got:
                 buffer[pos:pos + got] = w.readBytes(got)

@@ -25,6 +25,11 @@ class FakeKernel:
     def event(self, kind: str, **fields: Any) -> None:
         self.events.append((kind, fields))
 
+    def i2c_event(self, bus: str, addr: int, rw: str, nbytes: int, start_ns: int, dur_ns: int,
+                  result: str) -> None:
+        self.event("i2c", bus=bus, addr=addr, rw=rw, nbytes=nbytes, start_ns=start_ns,
+                   dur_ns=dur_ns, result=result)
+
     def report(self, kind: str, message: str, **fields: Any) -> None:
         self.findings.append((kind, message, fields))
 

@@ -151,8 +151,7 @@ def small_known() -> None:
         while True:
             xSemaphoreTake(sem, portMAX_DELAY)
             k = current_kernel()
-            k.event("i2c", bus="i2c0", addr=0x29, rw="w", nbytes=3, start_ns=k.now_ns,
-                    dur_ns=100_000, result="ok")
+            k.i2c_event("i2c0", 0x29, "w", 3, k.now_ns, 100_000, "ok")
             k.block_ns(100_000, "i2c", "i2c0")
             n += 1
             markers.signal("led", n % 2)

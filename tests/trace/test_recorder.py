@@ -315,3 +315,27 @@ def test_io_wait_is_stored_as_one_record_and_reads_back_as_four(boost):
     assert compact.n_words <= expanded.n_words - 6 * len(waits)
     if boost:
         assert any(ev[0] == F.PRIO and ev[2] == io and ev[3] == 6 for ev in a.events())
+
+
+class _GenericI2C(Recorder):
+    """A recorder storing each i2c transaction as a generic EVENT with a field dict."""
+
+    i2c = Monitor.i2c
+
+
+def test_i2c_transactions_are_stored_in_words_and_read_back_as_events(tmp_path):
+    from emu.trace import analyze, export_chrome_json
+
+    log, compact, generic = Log(), Recorder(), _GenericI2C()
+    _run(P.small_known, 20, log, compact, generic)
+    a, b = compact.close(), generic.close()
+    assert decoded(a) == decoded(b) == log.calls  # (strings are numbered in another order)
+    assert analyze(a).to_json() == analyze(b).to_json()
+    export_chrome_json(a, tmp_path / "a.json")
+    export_chrome_json(b, tmp_path / "b.json")
+    assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
+    i2c = [ev for ev in a.events() if ev[0] == F.EVENT and ev[3] == "i2c"]
+    assert len(i2c) >= 5
+    assert i2c[0][4] == {"bus": "i2c0", "addr": 0x29, "rw": "w", "nbytes": 3,
+                         "start_ns": i2c[0][1], "dur_ns": 100_000, "result": "ok"}
+    assert list(i2c[0][4]) == list(F.I2C_FIELDS)
