@@ -12,6 +12,7 @@ from collections.abc import Callable
 from typing import Any
 
 from emu import freertos as _rt
+from emu import kernel as _kernel
 from emu.gpio import (
     CHANGE,
     FALLING,
@@ -31,13 +32,17 @@ ARDUINO_LOOP_STACK_SIZE = 8192
 ADC_MAX_MV = 3100
 
 
+# ``_kernel._current or current_kernel()``: the running kernel without a call on the hot paths
+# (current_kernel only raises when none is running)
+
+
 def millis() -> int:
     """Milliseconds since boot (esp_timer based: µs-accurate, not tick-quantised)."""
-    return current_kernel().uptime_ns // 1_000_000
+    return (_kernel._current or current_kernel()).uptime_ns // 1_000_000
 
 
 def micros() -> int:
-    return current_kernel().uptime_ns // 1_000
+    return (_kernel._current or current_kernel()).uptime_ns // 1_000
 
 
 def delay(ms: int) -> None:
@@ -62,15 +67,15 @@ def pinMode(pin: int, mode: int) -> None:
 
 
 def digitalWrite(pin: int, val: int) -> None:
-    current_kernel().pins.write(pin, val)
+    (_kernel._current or current_kernel()).pins.write(pin, val)
 
 
 def digitalRead(pin: int) -> int:
-    return current_kernel().pins.read(pin)
+    return (_kernel._current or current_kernel()).pins.read(pin)
 
 
 def analogRead(pin: int) -> int:
-    return current_kernel().pins.analog_read(pin)
+    return (_kernel._current or current_kernel()).pins.analog_read(pin)
 
 
 def analogReadMilliVolts(pin: int) -> int:
@@ -138,7 +143,7 @@ class HardwareSerial:
         pass
 
     def available(self) -> int:
-        return len(current_kernel().serial_in)
+        return len((_kernel._current or current_kernel()).serial_in)
 
     def read(self) -> int:
         q = current_kernel().serial_in

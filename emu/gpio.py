@@ -43,15 +43,14 @@ class PinTable:
         mode = self.modes.get(pin, INPUT)
         drv = self.drivers.get(pin)
         ext = drv() if drv is not None else None
-        own = self.levels.get(pin, 0)
         if mode == OUTPUT:
-            return own
+            return self.levels.get(pin, 0)
         if mode == OUTPUT_OPEN_DRAIN:
-            line = own
-            return 0 if ext == 0 else line
+            return 0 if ext == 0 else self.levels.get(pin, 0)
         if ext is not None:
             return 1 if ext else 0
-        return 1 if mode == INPUT_PULLUP else 0 if mode == INPUT_PULLDOWN else own
+        return 1 if mode == INPUT_PULLUP else 0 if mode == INPUT_PULLDOWN else \
+            self.levels.get(pin, 0)
 
     def add_listener(self, pin: int, fn: Callable[[int, int, int], None]) -> None:
         self.listeners.setdefault(pin, []).append(fn)

@@ -101,22 +101,48 @@ class Shared(Generic[T]):
         return f"Shared({self.name!r}, {self._value!r})"
 
 
-class shared_field(Generic[T]):  # noqa: N801 - reads like a declaration, as dataclasses.field
+class shared_field(property, Generic[T]):  # noqa: N801 - reads like a declaration, as dataclasses.field
     """A class-level declaration making an attribute a :class:`Shared` cell per instance.
 
     ``obj.attr`` loads and ``obj.attr = v`` stores through the instance's cell (created on first
-    use with ``default``), named ``ClassName.attr``. The class must have a ``__dict__``.
+    use with ``default``), named ``ClassName.attr``. The class must have a ``__dict__``. (A
+    property, so the attribute access reaches the load and store functions without a Python
+    ``__get__``/``__set__`` dispatch.)
     """
 
     def __init__(self, default: T | None = None, *, name: str | None = None) -> None:
+        super().__init__()
         self.default = default
         self.name = name
         self.attr = ""
 
     def __set_name__(self, owner: type, name: str) -> None:
-        self.attr = "_shared_" + name
+        attr = self.attr = "_shared_" + name
         if self.name is None:
             self.name = f"{owner.__name__}.{name}"
+        cell = self.cell
+
+        def load(obj: Any) -> Any:
+            try:
+                c = obj.__dict__[attr]
+            except KeyError:
+                c = cell(obj)
+            k = _kernel_mod._current
+            if k is not None:
+                k.access(c, False, _site(sys._getframe(1)) if k._h.access else "")
+            return c._value
+
+        def store(obj: Any, value: Any) -> None:
+            try:
+                c = obj.__dict__[attr]
+            except KeyError:
+                c = cell(obj)
+            k = _kernel_mod._current
+            if k is not None:
+                k.access(c, True, _site(sys._getframe(1)) if k._h.access else "")
+            c._value = value
+
+        super().__init__(load, store, None, self.__doc__)
 
     def cell(self, obj: Any) -> Shared[T]:
         """The instance's cell (created with the default on first use)."""
@@ -125,22 +151,6 @@ class shared_field(Generic[T]):  # noqa: N801 - reads like a declaration, as dat
         if c is None:
             c = d[self.attr] = Shared(str(self.name), self.default)
         return c
-
-    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
-        if obj is None:
-            return self
-        c = obj.__dict__.get(self.attr) or self.cell(obj)
-        k = _kernel_mod._current
-        if k is not None:
-            k.access(c, False, _site(sys._getframe(1)) if k._h.access else "")
-        return c._value
-
-    def __set__(self, obj: Any, value: T) -> None:
-        c = obj.__dict__.get(self.attr) or self.cell(obj)
-        k = _kernel_mod._current
-        if k is not None:
-            k.access(c, True, _site(sys._getframe(1)) if k._h.access else "")
-        c._value = value
 
 
 class SharedStruct:
@@ -165,7 +175,7 @@ class SharedStruct:
         object.__setattr__(self, "_cells",
                            {f: Shared(f"{name}.{f}", v) for f, v in fields.items()})
 
-    def __getattr__(self, field: str) -> Any:  # fields without a descriptor (see _FieldLoad)
+    def __getattr__(self, field: str) -> Any:  # fields without a descriptor (_field_load)
         try:
             c = self._cells[field]
         except KeyError:
@@ -188,7 +198,10 @@ class SharedStruct:
     def snapshot(self) -> dict[str, Any]:
         """Read every field in order (one access each, attributed to the caller's line)."""
         site = _caller_site_if_watched()
-        return {f: c._load(site) for f, c in self._cells.items()}
+        out = {}
+        for f, c in self._cells.items():
+            out[f] = c._load(site)
+        return out
 
     def update(self, **values: Any) -> None:
         """Write the given fields in declaration order (one access each, at the caller's line)."""
@@ -212,22 +225,17 @@ class SharedStruct:
         return f"SharedStruct({self._name!r}, {self.peek()!r})"
 
 
-class _FieldLoad:
+def _field_load(field: str) -> property:
     """A struct field's load, found by the class lookup (``__getattr__`` costs an exception)."""
 
-    __slots__ = ("field",)
-
-    def __init__(self, field: str) -> None:
-        self.field = field
-
-    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
-        if obj is None:
-            return self
-        c = obj._cells[self.field]
+    def load(obj: Any) -> Any:
+        c = obj._cells[field]
         k = _kernel_mod._current
         if k is not None:
             k.access(c, False, _site(sys._getframe(1)) if k._h.access else "")
         return c._value
+
+    return property(load, None, None, f"struct field {field!r} (a load; stores: __setattr__)")
 
 
 _STRUCT_CLASSES: dict[tuple[type, tuple[str, ...]], type] = {}
@@ -242,7 +250,7 @@ def _struct_class(base: type, fields: tuple[str, ...]) -> type:
                               "__qualname__": base.__qualname__}
         for f in fields:
             if not hasattr(base, f):  # a field named like a method stays behind the method
-                ns[f] = _FieldLoad(f)
+                ns[f] = _field_load(f)
         cls = _STRUCT_CLASSES[(base, fields)] = type(base.__name__, (base,), ns)
         _GENERATED.add(cls)
     return cls

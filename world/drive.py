@@ -105,7 +105,9 @@ class DriveModel:
         (forward mm/s, left mm/s, CCW rad/s)."""
         tl, tt, tr = self._target
         if self._vibrating:
-            nl, nt, nr = self._noise_for(t_ns // self._control_ns)
+            control_step = t_ns // self._control_ns
+            nl, nt, nr = self._noise if control_step == self._noise_step \
+                else self._noise_for(control_step)
             tl, tt, tr = tl + nl, tt + nt, tr + nr
         a, s = self._alpha, self.state
         s0 = s[0] + a * (tl - s[0])

@@ -100,28 +100,32 @@ class BodyIntegrator:
 
     def _free_steps(self, n: int) -> int:
         """Up to `n` kinematic steps while the distance moved stays within the budget."""
-        drive, clock, dt = self.drive, self.clock, self._dt
+        drive_step, clock, dt = self.drive.step, self.clock, self._dt
         x, y, a, vx, vy, w = self.x, self.y, self.angle, self.vx, self.vy, self.w
-        budget, distance, accel = self._budget, self.distance, self.accel
+        budget, distance = self._budget, self.distance
+        cos, sin, hypot = math.cos, math.sin, math.hypot
+        t_ns, step_ns = clock.t_ns, clock.step_ns  # the clock ticks once, for all steps done
+        pvx = pvy = 0.0  # velocity before the last step (for its acceleration)
         done = 0
         while done < n:
             dx, dy = vx * dt, vy * dt
-            step = math.hypot(dx, dy)
+            step = hypot(dx, dy)
             if step > budget:
                 break
-            fwd, left, wz = drive.step(clock.t_ns)
-            c, s = math.cos(a), math.sin(a)
-            nvx, nvy = c * fwd - s * left, s * fwd + c * left
+            fwd, left, wz = drive_step(t_ns)
+            c, s = cos(a), sin(a)
             x, y, a = x + dx, y + dy, a + w * dt
-            accel = ((nvx - vx) / dt, (nvy - vy) / dt)
-            vx, vy, w = nvx, nvy, wz
+            pvx, pvy = vx, vy
+            vx, vy, w = c * fwd - s * left, s * fwd + c * left, wz
             budget -= step
             distance += step
-            clock.tick()
+            t_ns += step_ns
             done += 1
         if done:
+            clock.tick(done)
             self.x, self.y, self.angle, self.vx, self.vy, self.w = x, y, a, vx, vy, w
-            self._budget, self.distance, self.accel = budget, distance, accel
+            self._budget, self.distance = budget, distance
+            self.accel = ((vx - pvx) / dt, (vy - pvy) / dt)
             self._synced = False
         return done
 

@@ -15,6 +15,7 @@ from world.arena import Arena
 
 NONE, FLOOR, WALL, OBSTACLE = 0, 1, 2, 3  # what a ray hit
 _EPS = 1e-6
+_KIND8 = tuple(np.int8(k) for k in (NONE, FLOOR, WALL, OBSTACLE))  # int8 scalars for np.where
 
 
 @dataclass(frozen=True)
@@ -65,10 +66,15 @@ def cast(scene: RayScene, origin: np.ndarray, dirs: np.ndarray,
          floor: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Range along each unit ray (N, 3) from `origin` to the first surface (inf if none) and
     the kind of surface hit (NONE, FLOOR, WALL, OBSTACLE)."""
-    ox, oy, oz = float(origin[0]), float(origin[1]), float(origin[2])
+    return cast_from(scene, float(origin[0]), float(origin[1]), float(origin[2]), dirs, floor)
+
+
+def cast_from(scene: RayScene, ox: float, oy: float, oz: float, dirs: np.ndarray,
+              floor: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """`cast` from the origin (ox, oy, oz) given as floats."""
     dx, dy, dz = dirs[:, 0:1], dirs[:, 1:2], dirs[:, 2:3]
     with np.errstate(divide="ignore", invalid="ignore"):
-        best, kind = _room(scene.room, ox, oy, oz, dirs[:, 0], dirs[:, 1], dirs[:, 2], floor)
+        best, kind = _room(scene.room, ox, oy, oz, dirs, floor)
         if len(scene.seg_h):
             ex, ey = scene.seg_e[:, 0], scene.seg_e[:, 1]
             wx, wy = scene.seg_p[:, 0] - ox, scene.seg_p[:, 1] - oy
@@ -105,17 +111,22 @@ def cast(scene: RayScene, origin: np.ndarray, dirs: np.ndarray,
     return best, kind
 
 
-def _room(room: tuple[float, float, float], ox: float, oy: float, oz: float, dx: np.ndarray,
-          dy: np.ndarray, dz: np.ndarray, floor: bool) -> tuple[np.ndarray, np.ndarray]:
-    """First hit with the arena's walls (seen from inside) or the floor, per ray."""
+def _room(room: tuple[float, float, float], ox: float, oy: float, oz: float, dirs: np.ndarray,
+          floor: bool) -> tuple[np.ndarray, np.ndarray]:
+    """First hit with the arena's walls (seen from inside) or the floor, per ray (N, 3)."""
     width, height, wall_h = room
-    tx = np.where(dx > 0, (width - ox) / dx, np.where(dx < 0, -ox / dx, np.inf))
-    ty = np.where(dy > 0, (height - oy) / dy, np.where(dy < 0, -oy / dy, np.inf))
-    t = np.minimum(tx, ty)
+    d = np.ascontiguousarray(dirs.T)
+    dxy, dz = d[:2], d[2]
+    pos = dxy > 0
+    # per axis (rows x, y): the wall ahead (width or height when positive, 0 when negative);
+    # none along a zero component
+    ahead = np.where(pos, np.array(((width - ox,), (height - oy,))), np.array(((-ox,), (-oy,))))
+    txy = np.where(pos | (dxy < 0), ahead / dxy, np.inf)
+    t = np.minimum(txy[0], txy[1])
     z = oz + t * dz
     wall = (z >= 0) & (z <= wall_h) & (t > 0)
     best = np.where(wall, t, np.inf)
-    kind = np.where(wall, WALL, NONE).astype(np.int8)
+    kind = np.where(wall, _KIND8[WALL], _KIND8[NONE])
     if floor:
         tf = np.where(dz < 0, -oz / dz, np.inf)
         hit = tf < best

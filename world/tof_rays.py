@@ -14,7 +14,7 @@ from functools import cached_property
 
 import numpy as np
 
-from world.raycast import RayScene, cast
+from world.raycast import RayScene, cast_from
 from world.scenario import ToFSpec
 
 ZONES = 64
@@ -79,14 +79,19 @@ class ToFModel:
         self._rng = rng
         self._dirs = zone_directions(spec)
         self._limit = range_limits(spec)
+        self._rot = np.eye(3)  # the yaw rotation, rewritten in place per frame
 
     def geometry(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
         """Exact range (inf if nothing) and surface kind of each zone at a robot pose."""
         c, s = math.cos(yaw), math.sin(yaw)
         sp = self.spec
-        origin = np.array([x + c * sp.x_mm - s * sp.y_mm, y + s * sp.x_mm + c * sp.y_mm, sp.z_mm])
-        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        return cast(self.scene, origin, self._dirs @ rot.T)
+        rot = self._rot  # [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+        rot[0, 0] = c
+        rot[0, 1] = -s
+        rot[1, 0] = s
+        rot[1, 1] = c
+        return cast_from(self.scene, float(x + c * sp.x_mm - s * sp.y_mm),
+                         float(y + s * sp.x_mm + c * sp.y_mm), float(sp.z_mm), self._dirs @ rot.T)
 
     def read(self, x: float, y: float, yaw: float, noise: bool | None = None) -> ToFReading:
         """One frame at a robot pose; `noise` overrides the scenario's switch."""
@@ -98,27 +103,31 @@ class ToFModel:
         valid = finite & (true >= sp.min_range_mm) & (true <= self._limit)
         if sp.noise if noise is None else noise:
             dist = np.maximum(safe + sigma * self._rng.standard_normal(ZONES), 0.0)
-            ramp = np.clip((safe / self._limit - DROPOUT_START) / (1 - DROPOUT_START), 0.0, 1.0)
+            ramp = (safe / self._limit - DROPOUT_START) / (1 - DROPOUT_START)
+            np.minimum(np.maximum(ramp, 0.0, out=ramp), 1.0, out=ramp)  # clip to [0, 1]
             valid &= self._rng.random(ZONES) >= sp.dropout * ramp
         else:
-            dist = safe.copy()
-        dist[~valid] = 0.0
-        return ToFReading(dist, valid, true, sigma, kind)
+            dist = safe
+        return ToFReading(np.where(valid, dist, 0.0), valid, true, sigma, kind)
+
+
+# 4-neighbour zone pairs (a, b): vertical (row below, row above), then horizontal
+_ROWS, _COLS = np.divmod(np.arange(ZONES), 8)
+_PAIR_A = np.concatenate([np.flatnonzero(_ROWS > 0), np.flatnonzero(_COLS > 0)])
+_PAIR_B = np.concatenate([np.flatnonzero(_ROWS < 7), np.flatnonzero(_COLS < 7)])
 
 
 def _depth_edges(true: np.ndarray, kind: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """Zones next to a valid 4-neighbour on another kind of surface at a range step of more
     than EDGE_RATIO (where a real zone sees two targets)."""
-    r = np.where(valid, true, np.nan).reshape(8, 8)
-    k = kind.reshape(8, 8)
-    edge = np.zeros((8, 8), bool)
-    with np.errstate(invalid="ignore"):
-        dv = (np.abs(r[1:, :] - r[:-1, :]) > EDGE_RATIO * np.fmin(r[1:, :], r[:-1, :])) \
-            & (k[1:, :] != k[:-1, :])
-        dh = (np.abs(r[:, 1:] - r[:, :-1]) > EDGE_RATIO * np.fmin(r[:, 1:], r[:, :-1])) \
-            & (k[:, 1:] != k[:, :-1])
-    edge[1:, :] |= dv
-    edge[:-1, :] |= dv
-    edge[:, 1:] |= dh
-    edge[:, :-1] |= dh
-    return edge.ravel() & valid
+    edge = np.zeros(ZONES, bool)
+    other = np.flatnonzero(kind[_PAIR_A] != kind[_PAIR_B])  # pairs on different surfaces
+    if len(other):
+        a, b = _PAIR_A[other], _PAIR_B[other]
+        r = np.where(valid, true, np.nan)
+        ra, rb = r[a], r[b]
+        with np.errstate(invalid="ignore"):
+            step = np.abs(ra - rb) > EDGE_RATIO * np.fmin(ra, rb)
+        edge[a[step]] = True
+        edge[b[step]] = True
+    return edge & valid
