@@ -77,6 +77,11 @@ class Monitor:
                                         "start_ns": start_ns, "dur_ns": dur_ns,
                                         "result": result})
 
+    def signal(self, t_ns: int, actor: Any, name: str, value: Any) -> None:
+        """A device signal (pin level, PWM duty) changed to ``value``. The default reports it
+        as the ``event`` of kind "signal" with fields name and value."""
+        self.event(t_ns, actor, "signal", {"name": name, "value": value})
+
     def finding(self, finding: Any) -> None:
         """A finding was reported."""
 
@@ -85,7 +90,8 @@ HOOKS: tuple[str, ...] = tuple(
     n for n, v in vars(Monitor).items() if callable(v) and not n.startswith("_"))
 
 #: hooks whose default implementation calls others: taken from a monitor that overrides any
-COMPOSITE: dict[str, tuple[str, ...]] = {"io_wait": ("task_state", "switch"), "i2c": ("event",)}
+COMPOSITE: dict[str, tuple[str, ...]] = {
+    "io_wait": ("task_state", "switch"), "i2c": ("event",), "signal": ("event",)}
 
 
 def _handles(m: Any, name: str) -> bool:

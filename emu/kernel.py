@@ -237,6 +237,8 @@ class Kernel:
         self._main_started = False
         self._cur: Task | None = None
         self._isr_core: Core | None = None
+        #: the running task, the ISR pseudo-task of the core in an interrupt, or None (kernel)
+        self.actor: Task | None = None
         self._restart_pending = False
         self._dying = False
         self._same_instant = 0
@@ -275,12 +277,6 @@ class Kernel:
         """The running task, or ``None`` in kernel or ISR context."""
         return None if self._isr_core is not None else self._cur
 
-    @property
-    def actor(self) -> Task | None:
-        """The running task, or the ISR pseudo-task of the core in an interrupt, or None."""
-        if self._isr_core is not None:
-            return self._isr_core.isr_actor
-        return self._cur
 
     @property
     def tick_count(self) -> int:
@@ -486,11 +482,11 @@ class Kernel:
         g = task.glet
         if g is not None and not g.dead:
             prev = self._cur
-            self._cur = task
+            self._cur = self.actor = task
             try:
                 g.throw(TaskKilled())
             finally:
-                self._cur = prev
+                self._cur = self.actor = prev
 
     @staticmethod
     def _counted(t: Task) -> bool:
@@ -773,7 +769,7 @@ class Kernel:
             if nxt is None:
                 self._sched.switch()
             elif nxt is not me:
-                self._cur = nxt
+                self._cur = self.actor = nxt
                 nxt.glet.switch(nxt)
         if self._dying or (me is not None and me.state == DELETED):
             raise TaskKilled()
@@ -792,7 +788,7 @@ class Kernel:
         if now == self._last_instant:
             self._same_instant += 1
             if self._same_instant > self.livelock_limit:
-                self._cur = core.current
+                self._cur = self.actor = core.current
                 self.report("livelock", f"task '{core.current.name}' ran "
                             f"{self.livelock_limit} times without virtual time advancing (a "
                             f"busy loop with no delay or cost?)", severity="failure")
@@ -989,12 +985,9 @@ class Kernel:
         if t.forever:
             self._n_active += 1
             t.forever = False
-        if self._mon:
-            if obj is not None:
-                for hook in self._h.wake:
-                    hook(self.now_ns, self.actor, obj, t)
-            self._make_ready(t)
-            return
+        if self._mon and obj is not None:
+            for hook in self._h.wake:
+                hook(self.now_ns, self.actor, obj, t)
         aff = t.affinity
         if aff is not None:
             # fast path: a pinned task whose core idles and may switch takes it at once
@@ -1005,6 +998,11 @@ class Kernel:
                     me is None or me.core != aff or self._isr_core is not None):
                 self.ready[t.prio].append(t)
                 self._mask |= 1 << t.prio
+                hooks = self._h.task_state
+                if hooks:
+                    t.state = READY
+                    for hook in hooks:
+                        hook(self.now_ns, t, READY, None, None)
                 idle.state = READY
                 idle.core = None
                 self._dispatch(core, t)
@@ -1182,6 +1180,7 @@ class Kernel:
             return
         prev_isr = self._isr_core
         self._isr_core = core
+        self.actor = core.isr_actor
         core.in_isr = True
         if self._mon:
             for hook in self._h.isr:
@@ -1195,6 +1194,7 @@ class Kernel:
         finally:
             core.in_isr = False
             self._isr_core = prev_isr
+            self.actor = self._cur if prev_isr is None else prev_isr.isr_actor
             if self._mon:
                 for hook in self._h.isr:
                     hook(self.now_ns, core_id, name, False)
@@ -1259,13 +1259,21 @@ class Kernel:
             for hook in self._h.event:
                 hook(self.now_ns, self.actor, "serial", {"line": line})
 
-    def event(self, kind: str, **fields: Any) -> None:
-        """A device, bus or user event for the monitors and the trace."""
+    def event(self, kind: str, fields: dict[str, Any] | None = None, /, **kw: Any) -> None:
+        """A device, bus or user event for the monitors and the trace: its fields as keywords,
+        or as a dict the monitors may keep (pass a fresh one)."""
         hooks = self._h.event
         if hooks:
             a = self.actor
+            if fields is None:
+                fields = kw
             for hook in hooks:
                 hook(self.now_ns, a, kind, fields)
+
+    @property
+    def wants_events(self) -> bool:
+        """Whether a monitor takes :meth:`event` (so callers can skip building one)."""
+        return bool(self._h.event)
 
     def i2c_event(self, bus: str, addr: int, rw: str, nbytes: int, start_ns: int, dur_ns: int,
                   result: str) -> None:
@@ -1275,6 +1283,14 @@ class Kernel:
             a = self.actor
             for hook in hooks:
                 hook(self.now_ns, a, bus, addr, rw, nbytes, start_ns, dur_ns, result)
+
+    def signal_event(self, name: str, value: Any) -> None:
+        """A device signal changed (a "signal" event: VCD variable, Perfetto counter)."""
+        hooks = self._h.signal
+        if hooks:
+            a = self.actor
+            for hook in hooks:
+                hook(self.now_ns, a, name, value)
 
     def access(self, cell: Any, write: bool, site: str) -> None:
         """An instrumented shared access: a scheduling point, reported to the monitors."""
@@ -1333,12 +1349,12 @@ class Kernel:
             if not t.is_idle:
                 t.state = DELETED
             if g is not None and not g.dead and g is not greenlet.getcurrent():
-                self._cur = t
+                self._cur = self.actor = t
                 try:
                     g.throw(TaskKilled())
                 except TaskKilled:
                     pass
-        self._cur = None
+        self._cur = self.actor = None
         self._dying = False
         # drop pending task events: they reference dead tasks and check their state anyway
 
@@ -1418,9 +1434,9 @@ class Kernel:
                 t = self._pick_runnable()
                 if t is None:
                     return True
-                self._cur = t
+                self._cur = self.actor = t
                 t.glet.switch(t)
-                self._cur = None
+                self._cur = self.actor = None
                 if self._restart_pending:
                     self._restart_pending = False
                     self._do_restart()

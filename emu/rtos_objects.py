@@ -71,21 +71,21 @@ class KObject:
         if self.deleted:
             self.k._misuse(f"{what}: use of deleted {self.describe()} (created at {self.site})")
 
-    def _api(self, op: str, ok: bool, value: Any = None) -> None:
+    def _api(self, op: str, ok: bool, value: Any = None, sync: bool | None = None) -> None:
+        """Report an API event to the monitors; ``sync`` True: it released this object (the
+        edge is reported first), False: it acquired it (the edge is reported after)."""
         k = self.k
-        hooks = k._h.api
-        if hooks:
-            a = k.actor
-            for hook in hooks:
-                hook(k.now_ns, a, op, self, ok, value)
-
-    def _sync(self, release: bool) -> None:
-        k = self.k
-        hooks = k._h.sync
-        if hooks:
-            a = k.actor
-            for hook in hooks:
-                hook(k.now_ns, a, self, release)
+        h = k._h
+        a = k.actor
+        t = k.now_ns
+        if sync is True:
+            for hook in h.sync:
+                hook(t, a, self, True)
+        for hook in h.api:
+            hook(t, a, op, self, ok, value)
+        if sync is False:
+            for hook in h.sync:
+                hook(t, a, self, False)
 
 
 class Semaphore(KObject):
@@ -172,8 +172,7 @@ class Semaphore(KObject):
             if me is not None:
                 me.held.append(self)
         if self.k._mon:
-            self._api("take", True, self.count)
-            self._sync(False)
+            self._api("take", True, self.count, sync=False)
 
     def give(self, recursive: bool = False, from_isr: bool = False) -> bool:
         k = self.k
@@ -207,9 +206,8 @@ class Semaphore(KObject):
                 self._api("give", False, self.count)
             return False
         if k._mon:
-            self._sync(True)
             self.count += 1
-            self._api("give", True, self.count)
+            self._api("give", True, self.count, sync=True)
         else:
             self.count += 1
         takers = self.takers.tasks
@@ -307,9 +305,7 @@ class Queue(KObject):
         else:
             self.items.append(item)
         if self.k._mon:
-            self._sync(True)
-        if self.k._mon:
-            self._api("send", True, len(self.items))
+            self._api("send", True, len(self.items), sync=True)
         w = self.receivers.pop()
         if w is not None:
             self.k.wake(w, True, self)
@@ -355,18 +351,14 @@ class Queue(KObject):
         if peek:
             item = self.items[0]
             if self.k._mon:
-                self._api("peek", True, len(self.items))
-            if self.k._mon:
-                self._sync(False)
+                self._api("peek", True, len(self.items), sync=False)
             w = self.receivers.pop()  # a peek leaves the item: let the next receiver try
             if w is not None:
                 k.wake(w, True, self)
             return True, copy_item(item, 0, "xQueuePeek", k)
         item = self.items.pop(0)
         if self.k._mon:
-            self._api("receive", True, len(self.items))
-        if self.k._mon:
-            self._sync(False)
+            self._api("receive", True, len(self.items), sync=False)
         w = self.senders.pop()
         if w is not None:
             k.wake(w, True, self)
@@ -412,9 +404,7 @@ class EventGroup(KObject):
             self._alive("xEventGroupSetBits")
         self.bits |= bits & self.BITS
         if self.k._mon:
-            self._sync(True)
-        if self.k._mon:
-            self._api("evt_set", True, self.bits)
+            self._api("evt_set", True, self.bits, sync=True)
         clear = 0
         keep = []
         woken = []
@@ -455,9 +445,7 @@ class EventGroup(KObject):
             if clear_exit:
                 self.bits &= ~want
             if self.k._mon:
-                self._api("evt_wait", True, value)
-            if self.k._mon:
-                self._sync(False)
+                self._api("evt_wait", True, value, sync=False)
             return value
         if ticks == 0:
             if self.k._mon:
@@ -468,9 +456,7 @@ class EventGroup(KObject):
         got = k.block("event", self, ticks)
         if got:
             if self.k._mon:
-                self._api("evt_wait", True, got[1])
-            if self.k._mon:
-                self._sync(False)
+                self._api("evt_wait", True, got[1], sync=False)
             return got[1]
         return self.bits
 

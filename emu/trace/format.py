@@ -12,8 +12,8 @@ one chunk in memory. Layout (all integers little-endian)::
                  "tasks": [[name, prio, affinity, flags, boot, site, id], ...],
                  "objects": [[kind, name], ...], "object_names": [...]}
     tag "EVTS": zlib(int64 words), n = number of words ("EVTR": the same, uncompressed)
-    tag "EVTF": zlib(marshal version 4 of the list of EVENT field dicts of the EVTS chunk
-                just before it), n = number of dicts
+    tag "EVTF": zlib(marshal version 4 of the list of EVENT field dicts (and W_SIGNAL
+                values) of the EVTS chunk just before it), n = number of items
     tag "ENDT": zlib(JSON) {"end_ns", "words"}; the last chunk
 
 A TABL always precedes the EVTS chunks that use its rows; the final TABL carries
@@ -75,9 +75,10 @@ READY, BLOCKED, SUSPENDED, DELETED, RUNNING, NEW = range(6)
 # on-disk variants (codes 0..12 are stored as in RECORDS except STATE, API, CRIT and ISR,
 # which on disk mean: blocked, succeeded, enter, enter); W_IO_WAIT stands for four records:
 # the task blocked and the core switched to its idle task at t_ns, then the reverse at wake_ns
-# and W_I2C is an EVENT of kind "i2c" with its fields in the words (strings interned)
-W_READY, W_SUSPENDED, W_DELETED, W_API_FAIL, W_CRIT_EXIT, W_ISR_EXIT, W_IO_WAIT, W_I2C = \
-    range(13, 21)
+# W_I2C is an EVENT of kind "i2c" with its fields in the words (strings interned), and
+# W_SIGNAL one of kind "signal": its name in the words, its value the next item of the EVTF list
+W_READY, W_SUSPENDED, W_DELETED, W_API_FAIL, W_CRIT_EXIT, W_ISR_EXIT, W_IO_WAIT, W_I2C, \
+    W_SIGNAL = range(13, 22)
 #: the fields of an "i2c" EVENT, in order (W_I2C stores them after the actor)
 I2C_FIELDS: tuple[str, ...] = ("bus", "addr", "rw", "nbytes", "start_ns", "dur_ns", "result")
 #: disk code -> (stored words after ``code, t_ns``, the logical record it expands to)
@@ -96,6 +97,7 @@ DISK: dict[int, tuple[tuple[str, ...], str]] = {
     W_IO_WAIT: (("task", "reason", "obj", "core", "idle", "wake_ns"),
                 "state blocked, switch to idle; at wake_ns: state ready, switch back"),
     W_I2C: (("actor", *I2C_FIELDS), 'event kind="i2c" with these fields'),
+    W_SIGNAL: (("actor", "name"), 'event kind="signal" {name, value: the next EVTF item}'),
 }
 #: number of stored words after ``code, t_ns``, per disk code
 LENGTHS: tuple[int, ...] = tuple(len(DISK[c][0]) for c in range(len(DISK)))

@@ -1,7 +1,7 @@
 """User markers for port code: instants, named ranges and counters in the trace.
 
 They go through ``current_kernel().event(kind, ...)`` so any monitor sees them; with no monitor
-attached the kernel drops them at once, and outside a run they do nothing. Ranges belong to
+taking events they cost a check, and outside a run they do nothing. Ranges belong to
 the task that opens them and must nest (use the context manager)::
 
     from emu.trace import markers
@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from emu.kernel import current_kernel
+from emu.kernel import Kernel, running_kernel
 
 #: event kind -> fields, as the recorder stores them and the exporters read them
 KINDS: dict[str, tuple[str, ...]] = {
@@ -29,27 +29,31 @@ KINDS: dict[str, tuple[str, ...]] = {
 }
 
 
-def _event(kind: str, **fields: Any) -> None:
-    try:
-        k = current_kernel()
-    except RuntimeError:
-        return
-    k.event(kind, **fields)
+def _listener() -> Kernel | None:
+    """The running kernel if a monitor takes events, else None."""
+    k = running_kernel()
+    return k if k is not None and k.wants_events else None
 
 
 def instant(name: str, **args: Any) -> None:
     """A point event on the calling task's marker track."""
-    _event("marker", name=name, **args)
+    k = _listener()
+    if k is not None:
+        k.event("marker", {"name": name, **args})
 
 
 def begin(name: str, **args: Any) -> None:
     """Open a named range on the calling task (close it with :func:`end`)."""
-    _event("range", name=name, phase="begin", **args)
+    k = _listener()
+    if k is not None:
+        k.event("range", {"name": name, "phase": "begin", **args})
 
 
 def end(name: str) -> None:
     """Close the calling task's innermost open range called ``name``."""
-    _event("range", name=name, phase="end")
+    k = _listener()
+    if k is not None:
+        k.event("range", {"name": name, "phase": "end"})
 
 
 @contextmanager
@@ -64,9 +68,13 @@ def span(name: str, **args: Any) -> Iterator[None]:
 
 def counter(name: str, value: float) -> None:
     """A user counter track takes ``value``."""
-    _event("counter", name=name, value=value)
+    k = _listener()
+    if k is not None:
+        k.event("counter", {"name": name, "value": value})
 
 
 def signal(name: str, value: float) -> None:
     """A device signal (pin level, PWM duty) changes to ``value``."""
-    _event("signal", name=name, value=value)
+    k = running_kernel()
+    if k is not None:
+        k.signal_event(name, value)

@@ -217,7 +217,8 @@ class Trace:
         lengths = F.LENGTHS
         expand = _EXPAND
         task_pos = _TASK_POS
-        EVENT, IO_WAIT, I2C, i2c_keys = F.EVENT, F.W_IO_WAIT, F.W_I2C, F.I2C_FIELDS
+        EVENT, IO_WAIT, I2C, SIGNAL = F.EVENT, F.W_IO_WAIT, F.W_I2C, F.W_SIGNAL
+        i2c_keys = F.I2C_FIELDS
         ids = self._ids
         m: dict[int, int] = ids.get(0, {})
         for payload, z, fpayload in self._payloads():
@@ -235,6 +236,15 @@ class Trace:
                                 d = _normalize(d)
                                 break
                         yield (EVENT, w[i + 1], m.get(w[i + 2], -1), S[w[i + 3]], d)
+                        nf += 1
+                        i += 4
+                        continue
+                    if code == SIGNAL:
+                        v = fields[nf]
+                        if type(v) not in _SCALAR:
+                            v = _normalize({"value": v})["value"]
+                        yield (EVENT, w[i + 1], m.get(w[i + 2], -1), "signal",
+                               {"name": S[w[i + 3]], "value": v})
                         nf += 1
                         i += 4
                         continue

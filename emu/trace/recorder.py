@@ -26,7 +26,7 @@ _EVENT, _CREATE, _DELETE, _PRIO = F.EVENT, F.CREATE, F.DELETE, F.PRIO
 _STATE_DISK = F.STATE_DISK
 _BLOCKED_W, _READY_W = F.STATE, F.W_READY
 _API_FAIL, _CRIT_EXIT, _ISR_EXIT = F.W_API_FAIL, F.W_CRIT_EXIT, F.W_ISR_EXIT
-_NONE, _NO_TASK, _IO_WAIT, _I2C = F.NONE, F.NO_TASK, F.W_IO_WAIT, F.W_I2C
+_NONE, _NO_TASK, _IO_WAIT, _I2C, _SIGNAL = F.NONE, F.NO_TASK, F.W_IO_WAIT, F.W_I2C, F.W_SIGNAL
 _SCALAR = frozenset((int, float, str, bool, type(None)))
 
 
@@ -205,7 +205,8 @@ class Recorder(Monitor):
             try:
                 fraw = F.fields_bytes(fields)
             except ValueError:  # a value marshal cannot store (a Task, an object): as text
-                fraw = F.fields_bytes([self._clean(d) for d in fields])
+                fraw = F.fields_bytes([self._clean(d) if isinstance(d, dict)
+                                       else self._clean({"value": d})["value"] for d in fields])
             sink.put(b"EVTF", len(fields), fraw, max(level, 1))
             self._fields = []
         self.n_words += len(buf)
@@ -381,6 +382,16 @@ class Recorder(Monitor):
         buf = self._buf
         buf += (_I2C, t_ns, _NO_TASK if actor is None else actor.id, b, addr, r, nbytes,
                 start_ns, dur_ns, res)
+        if len(buf) >= self._limit:
+            self._flush()
+
+    def signal(self, t_ns: int, actor: Any, name: str, value: Any) -> None:
+        n = self._sget(name)
+        if n is None:
+            n = self._str(name)
+        self._fields.append(value)
+        buf = self._buf
+        buf += (_SIGNAL, t_ns, _NO_TASK if actor is None else actor.id, n)
         if len(buf) >= self._limit:
             self._flush()
 
