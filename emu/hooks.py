@@ -82,6 +82,11 @@ class Monitor:
         as the ``event`` of kind "signal" with fields name and value."""
         self.event(t_ns, actor, "signal", {"name": name, "value": value})
 
+    def range(self, t_ns: int, actor: Any, name: str, begin: bool) -> None:
+        """A user range without arguments opened (``begin``) or closed on the actor's track.
+        The default reports it as the ``event`` of kind "range" with fields name and phase."""
+        self.event(t_ns, actor, "range", {"name": name, "phase": "begin" if begin else "end"})
+
     def finding(self, finding: Any) -> None:
         """A finding was reported."""
 
@@ -91,7 +96,8 @@ HOOKS: tuple[str, ...] = tuple(
 
 #: hooks whose default implementation calls others: taken from a monitor that overrides any
 COMPOSITE: dict[str, tuple[str, ...]] = {
-    "io_wait": ("task_state", "switch"), "i2c": ("event",), "signal": ("event",)}
+    "io_wait": ("task_state", "switch"), "i2c": ("event",), "signal": ("event",),
+    "range": ("event",)}
 
 
 def _handles(m: Any, name: str) -> bool:

@@ -1292,6 +1292,14 @@ class Kernel:
             for hook in hooks:
                 hook(self.now_ns, a, name, value)
 
+    def range_event(self, name: str, begin: bool) -> None:
+        """A user range without arguments opened or closed (a "range" event)."""
+        hooks = self._h.range
+        if hooks:
+            a = self.actor
+            for hook in hooks:
+                hook(self.now_ns, a, name, begin)
+
     def access(self, cell: Any, write: bool, site: str) -> None:
         """An instrumented shared access: a scheduling point, reported to the monitors."""
         hooks = self._h.access

@@ -76,9 +76,10 @@ READY, BLOCKED, SUSPENDED, DELETED, RUNNING, NEW = range(6)
 # which on disk mean: blocked, succeeded, enter, enter); W_IO_WAIT stands for four records:
 # the task blocked and the core switched to its idle task at t_ns, then the reverse at wake_ns
 # W_I2C is an EVENT of kind "i2c" with its fields in the words (strings interned), and
-# W_SIGNAL one of kind "signal": its name in the words, its value the next item of the EVTF list
+# W_SIGNAL one of kind "signal": its name in the words, its value the next item of the EVTF
+# list; W_RANGE one of kind "range" with no arguments (phase: 1 begin, 0 end)
 W_READY, W_SUSPENDED, W_DELETED, W_API_FAIL, W_CRIT_EXIT, W_ISR_EXIT, W_IO_WAIT, W_I2C, \
-    W_SIGNAL = range(13, 22)
+    W_SIGNAL, W_RANGE = range(13, 23)
 #: the fields of an "i2c" EVENT, in order (W_I2C stores them after the actor)
 I2C_FIELDS: tuple[str, ...] = ("bus", "addr", "rw", "nbytes", "start_ns", "dur_ns", "result")
 #: disk code -> (stored words after ``code, t_ns``, the logical record it expands to)
@@ -98,6 +99,7 @@ DISK: dict[int, tuple[tuple[str, ...], str]] = {
                 "state blocked, switch to idle; at wake_ns: state ready, switch back"),
     W_I2C: (("actor", *I2C_FIELDS), 'event kind="i2c" with these fields'),
     W_SIGNAL: (("actor", "name"), 'event kind="signal" {name, value: the next EVTF item}'),
+    W_RANGE: (("actor", "name", "begin"), 'event kind="range" {name, phase}'),
 }
 #: number of stored words after ``code, t_ns``, per disk code
 LENGTHS: tuple[int, ...] = tuple(len(DISK[c][0]) for c in range(len(DISK)))

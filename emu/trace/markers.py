@@ -44,6 +44,11 @@ def instant(name: str, **args: Any) -> None:
 
 def begin(name: str, **args: Any) -> None:
     """Open a named range on the calling task (close it with :func:`end`)."""
+    if not args:
+        k = running_kernel()
+        if k is not None:
+            k.range_event(name, True)
+        return
     k = _listener()
     if k is not None:
         k.event("range", {"name": name, "phase": "begin", **args})
@@ -51,9 +56,9 @@ def begin(name: str, **args: Any) -> None:
 
 def end(name: str) -> None:
     """Close the calling task's innermost open range called ``name``."""
-    k = _listener()
+    k = running_kernel()
     if k is not None:
-        k.event("range", {"name": name, "phase": "end"})
+        k.range_event(name, False)
 
 
 @contextmanager

@@ -217,7 +217,7 @@ class Trace:
         lengths = F.LENGTHS
         expand = _EXPAND
         task_pos = _TASK_POS
-        EVENT, IO_WAIT, I2C, SIGNAL = F.EVENT, F.W_IO_WAIT, F.W_I2C, F.W_SIGNAL
+        EVENT, IO_WAIT, I2C, SIGNAL, RANGE = F.EVENT, F.W_IO_WAIT, F.W_I2C, F.W_SIGNAL, F.W_RANGE
         i2c_keys = F.I2C_FIELDS
         ids = self._ids
         m: dict[int, int] = ids.get(0, {})
@@ -238,6 +238,11 @@ class Trace:
                         yield (EVENT, w[i + 1], m.get(w[i + 2], -1), S[w[i + 3]], d)
                         nf += 1
                         i += 4
+                        continue
+                    if code == RANGE:
+                        yield (EVENT, w[i + 1], m.get(w[i + 2], -1), "range",
+                               {"name": S[w[i + 3]], "phase": "begin" if w[i + 4] else "end"})
+                        i += 5
                         continue
                     if code == SIGNAL:
                         v = fields[nf]

@@ -26,7 +26,8 @@ _EVENT, _CREATE, _DELETE, _PRIO = F.EVENT, F.CREATE, F.DELETE, F.PRIO
 _STATE_DISK = F.STATE_DISK
 _BLOCKED_W, _READY_W = F.STATE, F.W_READY
 _API_FAIL, _CRIT_EXIT, _ISR_EXIT = F.W_API_FAIL, F.W_CRIT_EXIT, F.W_ISR_EXIT
-_NONE, _NO_TASK, _IO_WAIT, _I2C, _SIGNAL = F.NONE, F.NO_TASK, F.W_IO_WAIT, F.W_I2C, F.W_SIGNAL
+_NONE, _NO_TASK, _IO_WAIT, _I2C, _SIGNAL, _RANGE = (F.NONE, F.NO_TASK, F.W_IO_WAIT, F.W_I2C,
+                                                   F.W_SIGNAL, F.W_RANGE)
 _SCALAR = frozenset((int, float, str, bool, type(None)))
 
 
@@ -242,8 +243,11 @@ class Recorder(Monitor):
 
     def switch(self, t_ns: int, core: int, prev: Any, nxt: Any) -> None:
         b = nxt.id  # prev is implied: what the core ran since its last SWITCH
-        pr = self._prio
-        if b >= len(pr) or nxt.prio != pr[b]:
+        try:
+            known = self._prio[b] == nxt.prio
+        except IndexError:
+            known = False
+        if not known:
             self._prio_changed(t_ns, nxt)
         buf = self._buf
         buf += (_SWITCH, t_ns, core, b)
@@ -288,8 +292,11 @@ class Recorder(Monitor):
     def io_wait(self, t_ns: int, wake_ns: int, core: int, task: Any, idle: Any, reason: str,
                 obj: Any) -> None:
         a = task.id
-        pr = self._prio
-        if a >= len(pr) or task.prio != pr[a] or task is self._woken:
+        try:
+            known = self._prio[a] == task.prio
+        except IndexError:
+            known = False
+        if not known or task is self._woken:
             Monitor.io_wait(self, t_ns, wake_ns, core, task, idle, reason, obj)
             return
         r = self._sget(reason)
@@ -392,6 +399,15 @@ class Recorder(Monitor):
         self._fields.append(value)
         buf = self._buf
         buf += (_SIGNAL, t_ns, _NO_TASK if actor is None else actor.id, n)
+        if len(buf) >= self._limit:
+            self._flush()
+
+    def range(self, t_ns: int, actor: Any, name: str, begin: bool) -> None:
+        n = self._sget(name)
+        if n is None:
+            n = self._str(name)
+        buf = self._buf
+        buf += (_RANGE, t_ns, _NO_TASK if actor is None else actor.id, n, 1 if begin else 0)
         if len(buf) >= self._limit:
             self._flush()
 

@@ -164,6 +164,22 @@ def test_field_values_round_trip():
                      "task": "main", "o": "odd", "raw": "0102"}
 
 
+def test_signal_values_round_trip():
+    import numpy as np
+
+    class Odd:
+        def __repr__(self):
+            return "odd"
+
+    def prog():
+        for v in (0.125, 3, True, np.float64(1.5), Odd()):
+            markers.signal("s", v)
+    _, trace = record(prog, 1)
+    got = [e[4] for e in trace.events() if e[0] == F.EVENT and e[3] == "signal"]
+    assert got == [{"name": "s", "value": v} for v in (0.125, 3, True, 1.5, "odd")]
+    assert type(got[3]["value"]) is float
+
+
 def test_markers_are_free_without_a_run_or_a_monitor():
     markers.instant("nothing")  # outside a run: no kernel, no error
     with markers.span("nothing"):
@@ -339,3 +355,27 @@ def test_i2c_transactions_are_stored_in_words_and_read_back_as_events(tmp_path):
     assert i2c[0][4] == {"bus": "i2c0", "addr": 0x29, "rw": "w", "nbytes": 3,
                          "start_ns": i2c[0][1], "dur_ns": 100_000, "result": "ok"}
     assert list(i2c[0][4]) == list(F.I2C_FIELDS)
+
+
+class _GenericMarkers(Recorder):
+    """A recorder storing ranges and signals as generic EVENTs with field dicts."""
+
+    range = Monitor.range
+    signal = Monitor.signal
+
+
+def test_ranges_and_signals_read_back_as_the_generic_events():
+    def prog():
+        for n in range(3):
+            with markers.span("outer"):
+                with markers.span("inner", n=n):  # with arguments: a generic event
+                    markers.signal("duty", n * 0.5)
+                cpu_us(10)
+    log, compact, generic = Log(), Recorder(), _GenericMarkers()
+    _run(prog, 2, log, compact, generic)
+    a, b = compact.close(), generic.close()
+    assert decoded(a) == decoded(b) == log.calls
+    ranges = [(e[4]["name"], e[4]["phase"]) for e in a.events()
+              if e[0] == F.EVENT and e[3] == "range"]
+    assert ranges == [("outer", "begin"), ("inner", "begin"), ("inner", "end"),
+                      ("outer", "end")] * 3
