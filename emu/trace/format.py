@@ -45,6 +45,8 @@ from typing import IO, Any
 
 MAGIC = b"BBTRACE\n"
 VERSION = 2
+#: versions this reader reads (version 1 is version 2 without the W_IO_WAIT .. W_RANGE records)
+READABLE_VERSIONS = (1, 2)
 NONE = -(1 << 63)  # an absent integer value
 NO_TASK = -(1 << 40)  # "no task" (kernel context) where a record names a task
 INT_MIN, INT_MAX = -(1 << 63) + 1, (1 << 63) - 1
@@ -195,9 +197,9 @@ def read_header(f: IO[bytes]) -> dict[str, Any]:
     if len(raw) != _U32X2.size:
         raise TraceError("truncated trace header")
     version, n = _U32X2.unpack(raw)
-    if version != VERSION:
+    if version not in READABLE_VERSIONS:
         raise TraceError(f"trace format version {version} is not supported (this reader: "
-                         f"{VERSION})")
+                         f"{', '.join(map(str, READABLE_VERSIONS))})")
     body = f.read(n)
     if len(body) != n:
         raise TraceError("truncated trace header")
@@ -205,7 +207,7 @@ def read_header(f: IO[bytes]) -> dict[str, Any]:
         head = json.loads(body.decode())
     except (ValueError, UnicodeDecodeError) as e:
         raise TraceError(f"corrupt trace header: {e}") from e
-    if not isinstance(head, dict) or head.get("version") != VERSION:
+    if not isinstance(head, dict) or head.get("version") != version:
         raise TraceError("corrupt trace header")
     return head
 

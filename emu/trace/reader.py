@@ -99,6 +99,7 @@ class Trace:
                  tasks: list[TaskInfo], objects: list[ObjInfo],
                  chunks: list[tuple[int, ...]], end: dict[str, Any]) -> None:
         self._source = source
+        self.version: int = int(head.get("version", F.VERSION))
         self.meta: dict[str, Any] = head.get("meta", {})
         self.strings = strings
         self.tasks = tasks

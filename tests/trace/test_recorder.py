@@ -379,3 +379,26 @@ def test_ranges_and_signals_read_back_as_the_generic_events():
               if e[0] == F.EVENT and e[3] == "range"]
     assert ranges == [("outer", "begin"), ("inner", "begin"), ("inner", "end"),
                       ("outer", "end")] * 3
+
+
+class _Version1(Recorder):
+    """A recorder writing only the records format version 1 has."""
+
+    io_wait, i2c, signal, range = Monitor.io_wait, Monitor.i2c, Monitor.signal, Monitor.range
+
+
+def test_version_1_files_still_read(tmp_path):
+    import struct
+
+    rec = _Version1(tmp_path / "v2.bbtrace")
+    _run(P.small_known, 10, rec)
+    trace = rec.close()
+    data = (tmp_path / "v2.bbtrace").read_bytes()
+    head_len = struct.unpack_from("<I", data, len(F.MAGIC) + 4)[0]
+    head = data[len(F.MAGIC) + 8:len(F.MAGIC) + 8 + head_len].replace(b'"version":2',
+                                                                       b'"version":1')
+    old = F.MAGIC + struct.pack("<II", 1, len(head)) + head + data[len(F.MAGIC) + 8 + head_len:]
+    (tmp_path / "v1.bbtrace").write_bytes(old)
+    v1 = load(tmp_path / "v1.bbtrace")
+    assert v1.version == 1 and trace.version == F.VERSION == 2
+    assert list(v1.events()) == list(trace.events())
