@@ -51,6 +51,11 @@ class Monitor:
     def wake(self, t_ns: int, waker: Any, obj: Any, task: Any) -> None:
         """An operation of ``waker`` on ``obj`` unblocked ``task`` (a give -> take flow)."""
 
+    def woken(self, t_ns: int, waker: Any, obj: Any, task: Any) -> None:
+        """``wake`` and then ``task``'s "ready" state, in one call (the kernel's wake path)."""
+        self.wake(t_ns, waker, obj, task)
+        self.task_state(t_ns, task, "ready", None, None)
+
     def sync(self, t_ns: int, actor: Any, obj: Any, release: bool) -> None:
         """A happens-before edge end: ``release`` (give, send, notify, set, mux exit) or acquire."""
 
@@ -97,7 +102,7 @@ HOOKS: tuple[str, ...] = tuple(
 #: hooks whose default implementation calls others: taken from a monitor that overrides any
 COMPOSITE: dict[str, tuple[str, ...]] = {
     "io_wait": ("task_state", "switch"), "i2c": ("event",), "signal": ("event",),
-    "range": ("event",)}
+    "range": ("event",), "woken": ("wake", "task_state")}
 
 
 def _handles(m: Any, name: str) -> bool:

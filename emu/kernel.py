@@ -672,16 +672,15 @@ class Kernel:
     def _can_preempt(self, core: Core) -> bool:
         return not (core.crit or core.sched_suspended or core.in_isr)
 
-    def _make_ready(self, t: Task, waker_core: int | None = None) -> None:
-        """Put ``t`` in its ready list and apply ESP-IDF's preemption rules."""
+    def _make_ready(self, t: Task, waker_core: int | None = None, obj: Any = None) -> None:
+        """Put ``t`` in its ready list and apply ESP-IDF's preemption rules (``obj``: what the
+        operation that woke it was on, for the monitors)."""
         t.state = READY
         prio = t.prio
         self.ready[prio].append(t)
         self._mask |= 1 << prio
-        hooks = self._h.task_state
-        if hooks:
-            for hook in hooks:
-                hook(self.now_ns, t, READY, None, None)
+        if self._mon:
+            self._announce_ready(t, obj)
         self._preempt_for(t, waker_core)
 
     def _preempt_for(self, t: Task, waker_core: int | None = None) -> None:
@@ -985,9 +984,6 @@ class Kernel:
         if t.forever:
             self._n_active += 1
             t.forever = False
-        if self._mon and obj is not None:
-            for hook in self._h.wake:
-                hook(self.now_ns, self.actor, obj, t)
         aff = t.affinity
         if aff is not None:
             # fast path: a pinned task whose core idles and may switch takes it at once
@@ -998,16 +994,25 @@ class Kernel:
                     me is None or me.core != aff or self._isr_core is not None):
                 self.ready[t.prio].append(t)
                 self._mask |= 1 << t.prio
-                hooks = self._h.task_state
-                if hooks:
-                    t.state = READY
-                    for hook in hooks:
-                        hook(self.now_ns, t, READY, None, None)
+                if self._mon:
+                    self._announce_ready(t, obj)
                 idle.state = READY
                 idle.core = None
                 self._dispatch(core, t)
                 return
-        self._make_ready(t)
+        self._make_ready(t, None, obj)
+
+    def _announce_ready(self, t: Task, obj: Any) -> None:
+        """Tell the monitors ``t`` is ready: woken by the actor's operation on ``obj`` (one
+        ``woken`` call for wake and ready), or (``obj`` None) by time or the scheduler."""
+        t.state = READY
+        if obj is not None:
+            a = self.actor
+            for hook in self._h.woken:
+                hook(self.now_ns, a, obj, t)
+        else:
+            for hook in self._h.task_state:
+                hook(self.now_ns, t, READY, None, None)
 
     # ------------------------------------------------------------------ costs
 
@@ -1113,11 +1118,13 @@ class Kernel:
 
     def _crit_event(self, core: Core, mux: Any, enter: bool, spin: int) -> None:
         if self._mon:
-            for hook in self._h.crit:
+            h = self._h
+            for hook in h.crit:
                 hook(self.now_ns, core.id, mux, enter, spin)
-            actor = core.isr_actor if core.in_isr else core.current  # the spinner on a grant
-            for hook in self._h.sync:
-                hook(self.now_ns, actor, mux, not enter)
+            if h.sync:
+                actor = core.isr_actor if core.in_isr else core.current  # the spinner on a grant
+                for hook in h.sync:
+                    hook(self.now_ns, actor, mux, not enter)
 
     def _interrupts_on(self, core: Core) -> None:
         if core.pended_wakes:

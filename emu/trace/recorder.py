@@ -75,7 +75,6 @@ class Recorder(Monitor):
         self._fields: list[dict[str, Any]] = []
         self._boot = 0
         self._kernel: Any = None
-        self._woken: Any = None  # the task of the last WAKE (its "ready" is implied)
         self._last_t = 0
         self.n_words = 0
         self.closed = False
@@ -269,9 +268,6 @@ class Recorder(Monitor):
         code = _STATE_DISK[state]
         buf = self._buf
         if code != _BLOCKED_W:
-            if task is self._woken and code == _READY_W:
-                self._woken = None  # implied by the WAKE just recorded
-                return
             buf += (code, t_ns, a)
             return
         r = -1 if reason is None else self._sget(reason)
@@ -296,7 +292,7 @@ class Recorder(Monitor):
             known = self._prio[a] == task.prio
         except IndexError:
             known = False
-        if not known or task is self._woken:
+        if not known:
             Monitor.io_wait(self, t_ns, wake_ns, core, task, idle, reason, obj)
             return
         r = self._sget(reason)
@@ -333,7 +329,8 @@ class Recorder(Monitor):
         if len(buf) >= self._limit:
             self._flush()
 
-    def wake(self, t_ns: int, waker: Any, obj: Any, task: Any) -> None:
+    def woken(self, t_ns: int, waker: Any, obj: Any, task: Any) -> None:
+        # the WAKE record implies the task's "ready" (no STATE record follows it)
         a = _NO_TASK if waker is None else waker.id
         b = task.id
         try:
@@ -344,7 +341,6 @@ class Recorder(Monitor):
             o = self._obj(obj)
         buf = self._buf
         buf += (_WAKE, t_ns, a, o, b)
-        self._woken = task
 
     def crit(self, t_ns: int, core: int, mux: Any, enter: bool, spin_ns: int) -> None:
         o = self._oget(mux)
