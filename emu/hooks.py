@@ -33,6 +33,13 @@ class Monitor:
     def task_state(self, t_ns: int, task: Any, state: str, reason: str | None, obj: Any) -> None:
         """``task`` became "ready", "blocked" (with reason and object), "suspended" or "deleted"."""
 
+    def blocked(self, t_ns: int, task: Any, reason: str, obj: Any, core: int, nxt: Any) -> None:
+        """``task`` blocked (``reason``, ``obj``) and ``core`` switched to ``nxt``: the
+        "blocked" state and the switch, in one call at the switch (a monitor that does not
+        take it gets the two at their own points, the state before the switch happens)."""
+        self.task_state(t_ns, task, "blocked", reason, obj)
+        self.switch(t_ns, core, task, nxt)
+
     def io_wait(self, t_ns: int, wake_ns: int, core: int, task: Any, idle: Any, reason: str,
                 obj: Any) -> None:
         """``task`` waited for I/O from ``t_ns`` to ``wake_ns`` while ``core`` idled, nothing
@@ -104,6 +111,10 @@ COMPOSITE: dict[str, tuple[str, ...]] = {
     "io_wait": ("task_state", "switch"), "i2c": ("event",), "signal": ("event",),
     "range": ("event",), "woken": ("wake", "task_state")}
 
+#: hooks standing for two calls the kernel makes at two points: only the monitors that take
+#: the hook get it; the others get its parts at their own points (``HookTable.<hook>_<part>``)
+SPLIT: dict[str, tuple[str, ...]] = {"blocked": ("task_state", "switch")}
+
 
 def _handles(m: Any, name: str) -> bool:
     fn = getattr(m, name, None)
@@ -116,7 +127,8 @@ class HookTable:
 
     Monitor's own no-ops, and any callable marked ``noop_hook = True``, are left out, so an
     event nobody handles costs one empty loop. A :data:`COMPOSITE` hook is taken from every
-    monitor that handles it or any of the hooks its default calls.
+    monitor that handles it or any of the hooks its default calls; a :data:`SPLIT` hook only
+    from the monitors that handle it, with ``<hook>_<part>`` lists for the others.
     """
 
     def __init__(self, monitors: tuple[Any, ...]) -> None:
@@ -125,3 +137,8 @@ class HookTable:
             fns = tuple(getattr(m, name, None) or MethodType(getattr(Monitor, name), m)
                         for m in monitors if any(_handles(m, n) for n in parts))
             setattr(self, name, fns)
+        for name, parts in SPLIT.items():
+            rest = [m for m in monitors if not _handles(m, name)]
+            for part in parts:
+                setattr(self, f"{name}_{part}",
+                        tuple(getattr(m, part) for m in rest if _handles(m, part)))

@@ -37,6 +37,7 @@ tskNO_AFFINITY = 0x7FFFFFFF
 READY, RUNNING, BLOCKED, SUSPENDED, DELETED = "ready", "running", "blocked", "suspended", "deleted"
 
 _current: Kernel | None = None
+_SWITCHED: Any = object()  # a dispatch not caused by the previous task blocking
 
 
 def current_kernel() -> Kernel:
@@ -603,7 +604,8 @@ class Kernel:
             mask &= ~(1 << p)
         return core.idle  # pragma: no cover - idle is always ready
 
-    def _dispatch(self, core: Core, t: Task) -> None:
+    def _dispatch(self, core: Core, t: Task, reason: Any = _SWITCHED, obj: Any = None) -> None:
+        """Run ``t`` on ``core``; with ``reason``, the previous task just blocked (on ``obj``)."""
         prev = core.current
         core.current = t
         t.state = RUNNING
@@ -629,10 +631,15 @@ class Kernel:
                         if o.state == READY and (o.affinity is None or o.affinity == cid):
                             self._arm_rr_tick(core)
                             break
-        if prev is not t:
-            hooks = self._h.switch
-            if hooks:
-                for hook in hooks:
+        if prev is not t and self._mon:
+            if reason is _SWITCHED:
+                for hook in self._h.switch:
+                    hook(now, cid, prev, t)
+            else:
+                h = self._h
+                for hook in h.blocked:
+                    hook(now, prev, reason, obj, cid, t)
+                for hook in h.blocked_switch:
                     hook(now, cid, prev, t)
 
     def _undispatch(self, core: Core) -> None:
@@ -884,11 +891,10 @@ class Kernel:
             b = self.boot_ns  # ticks count from the boot
             self._at(((now - b) // NS_PER_TICK + int(ticks)) * NS_PER_TICK + b, self._timeout,
                      t, gen)
-        hooks = self._h.task_state
-        if hooks:
-            for hook in hooks:
+        if self._mon:
+            for hook in self._h.blocked_task_state:
                 hook(now, t, BLOCKED, reason, obj)
-        self._dispatch(core, self._select(core))
+        self._dispatch(core, self._select(core), reason, obj)
         self._switch_out()
         return t.wake_result
 
@@ -911,9 +917,9 @@ class Kernel:
         t.wake_gen += 1
         self._at(self.now_ns + int(ns), self._io_done, t, t.wake_gen)
         if self._mon:
-            for hook in self._h.task_state:
+            for hook in self._h.blocked_task_state:
                 hook(self.now_ns, t, BLOCKED, reason, obj)
-        self._reschedule(core)
+        self._dispatch(core, self._select(core), reason, obj)
         self._switch_out()
 
     def _nothing_before(self, wake: int, core: Core) -> bool:

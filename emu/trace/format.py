@@ -45,7 +45,8 @@ from typing import IO, Any
 
 MAGIC = b"BBTRACE\n"
 VERSION = 2
-#: versions this reader reads (version 1 is version 2 without the W_IO_WAIT .. W_RANGE records)
+#: versions this reader reads (version 1 is version 2 without the W_IO_WAIT .. W_BLOCKED
+#: records)
 READABLE_VERSIONS = (1, 2)
 NONE = -(1 << 63)  # an absent integer value
 NO_TASK = -(1 << 40)  # "no task" (kernel context) where a record names a task
@@ -79,9 +80,10 @@ READY, BLOCKED, SUSPENDED, DELETED, RUNNING, NEW = range(6)
 # the task blocked and the core switched to its idle task at t_ns, then the reverse at wake_ns
 # W_I2C is an EVENT of kind "i2c" with its fields in the words (strings interned), and
 # W_SIGNAL one of kind "signal": its name in the words, its value the next item of the EVTF
-# list; W_RANGE one of kind "range" with no arguments (phase: 1 begin, 0 end)
+# list; W_RANGE one of kind "range" with no arguments (phase: 1 begin, 0 end); W_BLOCKED
+# stands for the task's "blocked" state and its core's switch to the next task
 W_READY, W_SUSPENDED, W_DELETED, W_API_FAIL, W_CRIT_EXIT, W_ISR_EXIT, W_IO_WAIT, W_I2C, \
-    W_SIGNAL, W_RANGE = range(13, 23)
+    W_SIGNAL, W_RANGE, W_BLOCKED = range(13, 24)
 #: the fields of an "i2c" EVENT, in order (W_I2C stores them after the actor)
 I2C_FIELDS: tuple[str, ...] = ("bus", "addr", "rw", "nbytes", "start_ns", "dur_ns", "result")
 #: disk code -> (stored words after ``code, t_ns``, the logical record it expands to)
@@ -102,6 +104,7 @@ DISK: dict[int, tuple[tuple[str, ...], str]] = {
     W_I2C: (("actor", *I2C_FIELDS), 'event kind="i2c" with these fields'),
     W_SIGNAL: (("actor", "name"), 'event kind="signal" {name, value: the next EVTF item}'),
     W_RANGE: (("actor", "name", "begin"), 'event kind="range" {name, phase}'),
+    W_BLOCKED: (("task", "reason", "obj", "core", "next"), "state blocked, then switch"),
 }
 #: number of stored words after ``code, t_ns``, per disk code
 LENGTHS: tuple[int, ...] = tuple(len(DISK[c][0]) for c in range(len(DISK)))

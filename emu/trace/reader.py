@@ -219,6 +219,7 @@ class Trace:
         expand = _EXPAND
         task_pos = _TASK_POS
         EVENT, IO_WAIT, I2C, SIGNAL, RANGE = F.EVENT, F.W_IO_WAIT, F.W_I2C, F.W_SIGNAL, F.W_RANGE
+        BLOCKED = F.W_BLOCKED
         i2c_keys = F.I2C_FIELDS
         ids = self._ids
         m: dict[int, int] = ids.get(0, {})
@@ -239,6 +240,12 @@ class Trace:
                         yield (EVENT, w[i + 1], m.get(w[i + 2], -1), S[w[i + 3]], d)
                         nf += 1
                         i += 4
+                        continue
+                    if code == BLOCKED:
+                        t, task, r, o, core, nxt = w[i + 1:i + 7]
+                        yield (F.STATE, t, m.get(task, -1), F.BLOCKED, r, o)
+                        yield (F.SWITCH, t, core, m.get(nxt, -1))
+                        i += 7
                         continue
                     if code == RANGE:
                         yield (EVENT, w[i + 1], m.get(w[i + 2], -1), "range",

@@ -26,8 +26,8 @@ _EVENT, _CREATE, _DELETE, _PRIO = F.EVENT, F.CREATE, F.DELETE, F.PRIO
 _STATE_DISK = F.STATE_DISK
 _BLOCKED_W, _READY_W = F.STATE, F.W_READY
 _API_FAIL, _CRIT_EXIT, _ISR_EXIT = F.W_API_FAIL, F.W_CRIT_EXIT, F.W_ISR_EXIT
-_NONE, _NO_TASK, _IO_WAIT, _I2C, _SIGNAL, _RANGE = (F.NONE, F.NO_TASK, F.W_IO_WAIT, F.W_I2C,
-                                                   F.W_SIGNAL, F.W_RANGE)
+_NONE, _NO_TASK, _IO_WAIT, _I2C, _SIGNAL, _RANGE, _BLOCKED_SW = (
+    F.NONE, F.NO_TASK, F.W_IO_WAIT, F.W_I2C, F.W_SIGNAL, F.W_RANGE, F.W_BLOCKED)
 _SCALAR = frozenset((int, float, str, bool, type(None)))
 
 
@@ -133,6 +133,16 @@ class Recorder(Monitor):
         if task is not None:
             self._objs[task] = i  # the notify api names the task itself
         return i
+
+    def _any_obj(self, obj: Any) -> int:
+        """The id of an object a wait names (any object, or None: -1)."""
+        if obj is None:
+            return -1
+        try:
+            o = self._oget(obj)
+        except TypeError:
+            o = None
+        return self._obj(obj) if o is None else o
 
     def _str(self, s: str | None) -> int:
         if s is None:
@@ -273,15 +283,24 @@ class Recorder(Monitor):
         r = -1 if reason is None else self._sget(reason)
         if r is None:
             r = self._str(reason)
-        o = -1
-        if obj is not None:
-            try:
-                o = self._oget(obj)
-            except TypeError:
-                o = None
-            if o is None:
-                o = self._obj(obj)
-        buf += (_BLOCKED_W, t_ns, a, r, o)
+        buf += (_BLOCKED_W, t_ns, a, r, self._any_obj(obj))
+        if len(buf) >= self._limit:
+            self._flush()
+
+    def blocked(self, t_ns: int, task: Any, reason: str, obj: Any, core: int, nxt: Any) -> None:
+        b = nxt.id
+        try:
+            known = self._prio[b] == nxt.prio
+        except IndexError:
+            known = False
+        if not known:
+            Monitor.blocked(self, t_ns, task, reason, obj, core, nxt)  # the switch notes it
+            return
+        r = -1 if reason is None else self._sget(reason)
+        if r is None:
+            r = self._str(reason)
+        buf = self._buf
+        buf += (_BLOCKED_SW, t_ns, task.id, r, self._any_obj(obj), core, b)
         if len(buf) >= self._limit:
             self._flush()
 
@@ -298,16 +317,8 @@ class Recorder(Monitor):
         r = self._sget(reason)
         if r is None:
             r = self._str(reason)
-        o = -1
-        if obj is not None:
-            try:
-                o = self._oget(obj)
-            except TypeError:
-                o = None
-            if o is None:
-                o = self._obj(obj)
         buf = self._buf
-        buf += (_IO_WAIT, t_ns, a, r, o, core, idle.id, wake_ns)
+        buf += (_IO_WAIT, t_ns, a, r, self._any_obj(obj), core, idle.id, wake_ns)
         if len(buf) >= self._limit:
             self._flush()
 

@@ -402,3 +402,25 @@ def test_version_1_files_still_read(tmp_path):
     v1 = load(tmp_path / "v1.bbtrace")
     assert v1.version == 1 and trace.version == F.VERSION == 2
     assert list(v1.events()) == list(trace.events())
+
+
+def test_monitors_without_blocked_see_the_blocked_state_before_the_switch():
+    class Watch(Monitor):
+        def __init__(self) -> None:
+            self.k = None
+            self.still_current: list[bool] = []
+
+        def on_start(self, kernel):
+            self.k = kernel
+
+        def task_state(self, t, task, state, reason, obj):
+            if state == "blocked":
+                self.still_current.append(any(c.current is task for c in self.k.cores))
+
+    watch, rec = Watch(), Recorder()
+    _run(_io_prog(True), 10, rec, watch)
+    trace = rec.close()
+    assert len(watch.still_current) > 20 and all(watch.still_current)
+    log = Log()
+    _run(_io_prog(True), 10, log)
+    assert decoded(trace) == log.calls
