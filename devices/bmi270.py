@@ -116,6 +116,17 @@ class BMI270(I2CDevice):
 
     name = "bmi270"
 
+    # slots: many attributes; see emu.kernel.Kernel.__slots__ (CPython's fast attribute paths;
+    # the base class's __dict__ takes the others)
+    __slots__ = (
+        "_acc_k", "_acc_k_read", "_acc_raw", "_acc_ready", "_cfg", "_cfg_bad",
+        "_cfg_next", "_gyr_k", "_gyr_k_read", "_gyr_raw", "_gyr_ready", "_init_at",
+        "_init_msg", "_last_write", "_pages", "_part", "_rate", "_rng", "_rw",
+        "access_at", "aps_violations", "clock", "config_errors", "config_genuine",
+        "enforce_aps", "errors", "gyr_cas", "init_latency_ns", "inits", "kernel",
+        "powered", "ptr", "regs", "strict_config", "t_por", "world",
+    )
+
     def __init__(self, world: Any = None, clock: Callable[[], int] | None = None, *,
                  address: int = BMI270_ADDR, rng: random.Random | None = None,
                  errors: Bmi270Errors | None = None, init_latency_ns: int = 10_000_000,

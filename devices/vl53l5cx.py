@@ -197,6 +197,20 @@ class VL53L5CX(I2CDevice):
 
     name = "vl53l5cx"
 
+    # slots: many attributes; see emu.kernel.Kernel.__slots__ (CPython's fast attribute paths;
+    # the base class's __dict__ takes the others)
+    __slots__ = (
+        "_block", "_block_n", "_cap", "_cap_n", "_cmd_at", "_cmd_status", "_fw",
+        "_fw_access", "_fw_next", "_gen", "_mcu_armed", "_mcu_at", "_mem", "_nvm",
+        "_period", "_res", "_res_key", "_reset_held", "_rng", "_rom_at", "_sc_last",
+        "_size", "_snap", "_stop_at", "_stream_base", "_t_start", "_ui", "clock",
+        "cmd_latency_ns", "commands", "config_genuine", "dci", "errors", "flip_lr",
+        "flip_ud", "frames_produced", "freeze_stream", "freq_mode", "image_errors",
+        "image_genuine", "kernel", "mcu_boot_ns", "offset_matches_nvm", "page",
+        "powered", "ptr", "ranging", "rom_boot_ns", "stop_latency_ns", "tear", "world",
+        "xtalk_genuine",
+    )
+
     def __init__(self, world: Any = None, clock: Callable[[], int] | None = None, *,
                  address: int = VL53L5CX_ADDR, rng: random.Random | None = None,
                  errors: Vl53Errors | None = None, rom_boot_ns: int = 3_000_000,

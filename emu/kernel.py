@@ -181,6 +181,20 @@ class Kernel:
     deadlock; the default), "finding" (any finding), or "never".
     """
 
+    # Slots keep attribute and method access on CPython's fast paths (an instance with more
+    # than about 30 attributes in its __dict__ loses them: method calls cost ~60 % more).
+    # The __dict__ slot still takes any other attribute.
+    __slots__ = (
+        "_app_main", "_booted", "_cur", "_dying", "_h", "_hash", "_heap", "_isr_core",
+        "_last_instant", "_main_started", "_mask", "_mon", "_n_active", "_n_alive", "_n_wakers",
+        "_next_tid", "_restart_pending", "_rngs", "_same_instant", "_sched", "_seq",
+        "_sp_instant", "_sp_plain", "_sp_same", "_stop", "_strategy", "_until", "actor",
+        "boot_count", "boot_ns", "boot_time_ns", "choice_log", "cores", "ended", "failed",
+        "findings", "hw", "livelock_limit", "locals", "log", "log_times", "n_choices",
+        "n_sched_points", "now_ns", "pins", "ready", "seed", "serial_in", "stop_on", "strategy",
+        "sys", "task_return", "tasks", "tick_phase_ns", "__dict__", "__weakref__",
+    )
+
     def __init__(self, seed: int = 0, strategy: Strategy | None = None, *,
                  monitors: Iterable[Any] = (), stop_on: str = "failure",
                  task_return: str = "abort", livelock_limit: int = 200_000,

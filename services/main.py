@@ -214,6 +214,16 @@ class CameraService:
 class Firmware:
     """main.cpp's static objects and its setup()/loop() bodies."""
 
+    # slots: many attributes; see emu.kernel.Kernel.__slots__ (CPython's fast attribute paths)
+    __slots__ = (
+        "actuator_last_use_ms", "camera", "cfg_loaded", "cfg_svc", "chime", "deb_raw",
+        "deb_since_ms", "espnow_mode", "fixes", "fs", "i2c_devices", "last_low_batt_ms",
+        "last_power_log_ms", "lidar", "loop_count", "motion", "net_ok", "odom", "pose",
+        "power", "recovery_clocks", "runtime_cfg", "setup_done_ms", "shell",
+        "sleep_entry_in_progress", "sleep_reported", "usb_state", "wifi", "ws",
+        "__dict__", "__weakref__",
+    )
+
     def __init__(self, fixes: FirmwareFixes, fs: LittleFS) -> None:
         self.fixes = fixes
         self.fs = fs
