@@ -123,9 +123,8 @@ class shared_field(property, Generic[T]):  # noqa: N801 - reads like a declarati
         cell = self.cell
 
         def load(obj: Any) -> Any:
-            try:
-                c = obj.__dict__[attr]
-            except KeyError:
+            c = getattr(obj, attr, None)
+            if c is None:
                 c = cell(obj)
             k = _kernel_mod._current
             if k is not None:
@@ -133,9 +132,8 @@ class shared_field(property, Generic[T]):  # noqa: N801 - reads like a declarati
             return c._value
 
         def store(obj: Any, value: Any) -> None:
-            try:
-                c = obj.__dict__[attr]
-            except KeyError:
+            c = getattr(obj, attr, None)
+            if c is None:
                 c = cell(obj)
             k = _kernel_mod._current
             if k is not None:
@@ -146,10 +144,13 @@ class shared_field(property, Generic[T]):  # noqa: N801 - reads like a declarati
 
     def cell(self, obj: Any) -> Shared[T]:
         """The instance's cell (created with the default on first use)."""
-        d = obj.__dict__
-        c = d.get(self.attr)
+        # getattr/setattr, not obj.__dict__: touching __dict__ turns the instance's inline
+        # attribute values into a dict, which makes every attribute and method access on it
+        # slower for good (CPython 3.11+)
+        c = getattr(obj, self.attr, None)
         if c is None:
-            c = d[self.attr] = Shared(str(self.name), self.default)
+            c = Shared(str(self.name), self.default)
+            setattr(obj, self.attr, c)
         return c
 
 
