@@ -292,7 +292,6 @@ class Kernel:
         """The running task, or ``None`` in kernel or ISR context."""
         return None if self._isr_core is not None else self._cur
 
-
     @property
     def tick_count(self) -> int:
         """Core 0's tick count (1 kHz, from 0 at each boot, 32 bits as TickType_t)."""
