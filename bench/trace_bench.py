@@ -5,8 +5,9 @@
 Prints, per workload, the wall-clock time of the kernel run (``k.run`` plus closing the
 trace) with no monitor attached ("off"), and the ratios to it of: a no-op monitor taking the
 same hooks (the kernel's own cost of reporting them), a :class:`~emu.trace.Recorder` keeping
-the trace in memory, and one streaming it to a file (goal: at most 1.5); then the same in
-process CPU time, which also counts the recorder's compression thread. Runs are
+the trace in memory, and one streaming it to a file (goal: at most 1.5); the words recorded and
+the recording's absolute cost per word (memory minus off); then the same in process CPU time,
+which also counts the recorder's compression thread. Runs are
 interleaved and the best of ``--repeat`` is kept, which filters out noise from other
 processes.
 """
@@ -142,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"recording cost, best of {args.repeat}, {args.until_ms:g} ms of virtual time each "
           f"(hooks: the kernel delivering the recorder's hooks to a no-op monitor)")
     print(f"{'workload':10} {'clock':5} {'off s':>7} {'hooks/off':>9} {'memory/off':>10} "
-          f"{'file/off':>9} {'words':>8}")
+          f"{'file/off':>9} {'words':>8} {'ns/word':>7}")
     with tempfile.TemporaryDirectory() as tmp:
         for name in WORKLOADS:
             if name == ROBOT and not _robot_available():
@@ -161,8 +162,9 @@ def main(argv: list[str] | None = None) -> int:
                 r_file = best["file", c] / best["off", c]
                 if c == 0:
                     over |= max(r_mem, r_file) > GOAL
+                per_word = (best["memory", c] - best["off", c]) / words * 1e9 if words else 0.0
                 print(f"{name:10} {clock:5} {best['off', c]:7.3f} {r_hooks:8.2f}x {r_mem:9.2f}x "
-                      f"{r_file:8.2f}x {words:8d}")
+                      f"{r_file:8.2f}x {words:8d} {per_word:7.0f}")
     print(f"goal: recording on costs at most {GOAL}x off (wall clock) -> "
           f"{'OVER' if over else 'ok'}")
     return 1 if over and args.check else 0
