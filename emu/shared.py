@@ -123,18 +123,14 @@ class shared_field(property, Generic[T]):  # noqa: N801 - reads like a declarati
         cell = self.cell
 
         def load(obj: Any) -> Any:
-            c = getattr(obj, attr, None)
-            if c is None:
-                c = cell(obj)
+            c = getattr(obj, attr, None) or cell(obj)  # (a Shared is always true)
             k = _kernel_mod._current
             if k is not None:
                 k.access(c, False, _site(sys._getframe(1)) if k._h.access else "")
             return c._value
 
         def store(obj: Any, value: Any) -> None:
-            c = getattr(obj, attr, None)
-            if c is None:
-                c = cell(obj)
+            c = getattr(obj, attr, None) or cell(obj)  # (a Shared is always true)
             k = _kernel_mod._current
             if k is not None:
                 k.access(c, True, _site(sys._getframe(1)) if k._h.access else "")
