@@ -212,7 +212,7 @@ class PCA9685(I2CDevice):
                 pwm_written = pwm_written or ALL_LED <= p < PRE_SCALE
                 self._write_reg(p, v, t_ns)
             if vals[MODE1] & AI:
-                p = next_reg(p)
+                p = 0x00 if p == 0x45 or p >= 0xFE else p + 1  # next_reg(p), inlined
         self.ptr = p
         if pwm_written and (self._restart_flag or self._halted):
             self._restart_flag = False
@@ -231,7 +231,7 @@ class PCA9685(I2CDevice):
         for _ in range(n):
             out.append(0 if ALL_LED <= p < PRE_SCALE else vals[p])
             if vals[MODE1] & AI:
-                p = next_reg(p)
+                p = 0x00 if p == 0x45 or p >= 0xFE else p + 1  # next_reg(p), inlined
         self.ptr = p
         return bytes(out)
 

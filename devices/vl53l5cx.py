@@ -369,8 +369,9 @@ class VL53L5CX(I2CDevice):
         if p == PAGE_REG:
             return bytes([page]) + bytes(n - 1)
         if page == 2:
-            size = self._read_size()
-            if p + n <= size:
+            if self.dci[DCI_ZONE_CONFIG] is not self._res_key:  # _read_size(), inlined
+                self.resolution  # noqa: B018 - refreshes the cached size
+            if p + n <= self._size:
                 if p == 0 or self.tear or self._snap is None:
                     self._snap = self._current_block(t_ns)
                 return self._snap[p:p + n]
@@ -596,9 +597,11 @@ class VL53L5CX(I2CDevice):
         self.kernel.call_at(self._t_start + (n + 1) * self._period, self._tick, gen, n + 1)
 
     def _frame_at(self, t: int) -> int:
+        cap = self._cap_n
         if not self.ranging or t < self._t_start:
-            return self._cap_n
-        return max(self._cap_n, (t - self._t_start) // self._period)
+            return cap
+        n = (t - self._t_start) // self._period
+        return n if n > cap else cap  # max(cap, n)
 
     def _ensure_frame(self, n: int) -> None:
         if n <= self._cap_n:
@@ -695,9 +698,13 @@ class VL53L5CX(I2CDevice):
             meas[z] = dm
             nb_targets[z] = 1
             status[z] = 6 if first and rng.random() < e.first_frame_status6 else 5
-            distance[z] = max(-32768, min(32767, round(4.0 * dm)))
-            sigmas[z] = min(0xFFFF, round(128.0 * max(sigma, 1.0)))
-            signal[z] = min(0xFFFFFFFF, round(2048 * 4.0e5 / max(dm, 20.0) ** 2))
+            # the clamps max(lo, min(hi, v)) written out (the same results)
+            v = round(4.0 * dm)
+            distance[z] = 32767 if v > 32767 else -32768 if v < -32768 else v
+            v = round(128.0 * (1.0 if sigma < 1.0 else sigma))
+            sigmas[z] = v if v < 0xFFFF else 0xFFFF
+            v = round(2048 * 4.0e5 / (20.0 if dm < 20.0 else dm) ** 2)
+            signal[z] = v if v < 0xFFFFFFFF else 0xFFFFFFFF
             reflectance[z] = 50
         for z in range(zones):
             if status[z] != 5:

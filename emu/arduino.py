@@ -38,11 +38,13 @@ ADC_MAX_MV = 3100
 
 def millis() -> int:
     """Milliseconds since boot (esp_timer based: µs-accurate, not tick-quantised)."""
-    return (_kernel._current or current_kernel()).uptime_ns // 1_000_000
+    k = _kernel._current or current_kernel()
+    return (k.now_ns - k.boot_ns) // 1_000_000  # k.uptime_ns without the property call
 
 
 def micros() -> int:
-    return (_kernel._current or current_kernel()).uptime_ns // 1_000
+    k = _kernel._current or current_kernel()
+    return (k.now_ns - k.boot_ns) // 1_000  # k.uptime_ns
 
 
 def delay(ms: int) -> None:

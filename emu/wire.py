@@ -72,7 +72,7 @@ class TwoWire:
         self._cached: _WireState | None = None
 
     # ---- state ----------------------------------------------------------------------------
-    # Every Wire call starts here, so the common case (same boot as the last call) is a
+    # Every Wire call starts here (the per-transaction ones inline it): the common case is a
     # module-global read and one identity test; the lookup and creation are in _st_slow (at
     # the end of the class, which keeps the HAL lock's creation site, and name, unchanged).
     def _st(self) -> _WireState:
@@ -156,7 +156,8 @@ class TwoWire:
     # ---- controller writes -------------------------------------------------------------------
     def beginTransmission(self, address: int) -> None:
         """Take the HAL lock and start filling the tx buffer for `address`."""
-        st = self._st()
+        k = _kernel_mod._current
+        st = self._cached if k is not None and k.locals is self._loc else self._st_slow()
         if self.hal_locks:
             if st.non_stop and st.non_stop_task is st.k.current_task:
                 self._log("Unfinished Repeated Start transaction! Expected requestFrom, not "
@@ -172,7 +173,9 @@ class TwoWire:
 
     def write(self, data: int | bytes | bytearray | memoryview | list[int]) -> int:
         """Append a byte or a buffer to the tx buffer; returns how many bytes fitted."""
-        tx = self._st().tx
+        k = _kernel_mod._current
+        st = self._cached if k is not None and k.locals is self._loc else self._st_slow()
+        tx = st.tx
         room = I2C_BUFFER_LENGTH - len(tx)
         if isinstance(data, int):
             if room <= 0:
@@ -189,7 +192,8 @@ class TwoWire:
 
     def endTransmission(self, sendStop: bool = True) -> int:
         """Send the buffered write (or, with sendStop false, hold it for requestFrom)."""
-        st = self._st()
+        k = _kernel_mod._current
+        st = self._cached if k is not None and k.locals is self._loc else self._st_slow()
         if not sendStop:
             st.non_stop = True
             st.non_stop_task = st.k.current_task if self.hal_locks else None
@@ -202,18 +206,20 @@ class TwoWire:
     # ---- controller reads --------------------------------------------------------------------
     def requestFrom(self, address: int, quantity: int, sendStop: bool = True) -> int:
         """Read `quantity` bytes (after a held write: as one write-read); returns bytes received."""
-        st = self._st()
-        size = int(quantity)
+        k = _kernel_mod._current
+        st = self._cached if k is not None and k.locals is self._loc else self._st_slow()
+        size = quantity if type(quantity) is int else int(quantity)
         if size > I2C_BUFFER_LENGTH:
             self._log(f"requestFrom: {size} bytes > buffer {I2C_BUFFER_LENGTH}")
             size = I2C_BUFFER_LENGTH
-        held = False
-        if self.hal_locks:
+        hal_locks = self.hal_locks
+        if hal_locks:
             held = st.non_stop and st.non_stop_task is st.k.current_task
-            if not held and (st.lock is None
-                             or not st.lock.take(portMAX_DELAY)):  # xSemaphoreTake
-                self._log("could not acquire lock")
-                return 0
+            if not held:
+                lock = st.lock
+                if lock is None or not lock.take(portMAX_DELAY):  # xSemaphoreTake
+                    self._log("could not acquire lock")
+                    return 0
         else:
             held = st.non_stop
         if held:
@@ -224,24 +230,29 @@ class TwoWire:
         else:
             code, data = self._transfer(st, address, None, size)
         st.non_stop = False
-        st.rx = data if code == 0 else b""
+        if code:
+            data = b""
+        st.rx = data
         st.rx_idx = 0
-        if self.hal_locks and st.lock is not None:
+        if hal_locks and st.lock is not None:
             st.lock.give()  # xSemaphoreGive
-        return len(st.rx)
+        return len(data)
 
     def available(self) -> int:
         """Bytes left in the receive buffer."""
-        st = self._st()
+        k = _kernel_mod._current
+        st = self._cached if k is not None and k.locals is self._loc else self._st_slow()
         return len(st.rx) - st.rx_idx
 
     def read(self) -> int:
         """Next received byte, or -1."""
-        st = self._st()
+        k = _kernel_mod._current
+        st = self._cached if k is not None and k.locals is self._loc else self._st_slow()
         i = st.rx_idx
-        if i < len(st.rx):
+        rx = st.rx
+        if i < len(rx):
             st.rx_idx = i + 1
-            return st.rx[i]
+            return rx[i]
         return -1
 
     def peek(self) -> int:
@@ -251,7 +262,8 @@ class TwoWire:
 
     def readBytes(self, n: int) -> bytes:
         """Up to n received bytes (Stream::readBytes without the wait)."""
-        st = self._st()
+        k = _kernel_mod._current
+        st = self._cached if k is not None and k.locals is self._loc else self._st_slow()
         i = st.rx_idx
         out = st.rx[i:i + n]
         st.rx_idx = i + len(out)

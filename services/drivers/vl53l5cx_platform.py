@@ -71,14 +71,15 @@ class SparkFun_VL53L5CX_IO:
         w.write(registerAddress & 0xFF)
         if w.endTransmission(False) != 0:
             return False
+        requestFrom, readBytes = w.requestFrom, w.readBytes
         pos = 0
         while pos < bufferSize:
             n = bufferSize - pos
             if n > RD_CHUNK:
                 n = RD_CHUNK
-            got = w.requestFrom(addr, n)
+            got = requestFrom(addr, n)
             if got:
-                buffer[pos:pos + got] = w.readBytes(got)
+                buffer[pos:pos + got] = readBytes(got)
             pos += n
         return True
 

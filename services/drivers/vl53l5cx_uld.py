@@ -421,10 +421,6 @@ def vl53l5cx_check_data_ready(p_dev: VL53L5CX_Configuration) -> tuple[int, int]:
     return status, 0
 
 
-def _trunc_div(v: int, d: int) -> int:
-    return -((-v) // d) if v < 0 else v // d
-
-
 def vl53l5cx_get_ranging_data(p_dev: VL53L5CX_Configuration,
                               p_results: VL53L5CX_ResultsData) -> int:
     """Read the results block, walk its headers, convert units (section 10)."""
@@ -462,12 +458,14 @@ def vl53l5cx_get_ranging_data(p_dev: VL53L5CX_Configuration,
     if IDX_MOTION in raw:
         off, n = raw[IDX_MOTION]
         r.motion_indicator = bytes(buf[off:off + n])
+    ambient, signal, sigma = r.ambient_per_spad, r.signal_per_spad, r.range_sigma_mm
+    distance, nb_targets, target_status = r.distance_mm, r.nb_target_detected, r.target_status
     for z in range(64):
-        r.ambient_per_spad[z] //= 2048
-        r.signal_per_spad[z] //= 2048
-        r.range_sigma_mm[z] //= 128
-        d = _trunc_div(r.distance_mm[z], 4)
-        r.distance_mm[z] = d if d > 0 else 0
-        if r.nb_target_detected[z] == 0:
-            r.target_status[z] = 255
+        ambient[z] //= 2048
+        signal[z] //= 2048
+        sigma[z] //= 128
+        d = distance[z]
+        distance[z] = d // 4 if d > 0 else 0  # C's d / 4, clamped at 0 (a negative gives <= 0)
+        if nb_targets[z] == 0:
+            target_status[z] = 255
     return status & 0xFF
