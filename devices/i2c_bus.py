@@ -355,8 +355,8 @@ class I2CBus:
         self.busy_ns += dur
         self.busy_until = start + dur
         k = self.kernel
-        h = getattr(k, "_h", None)  # kernel hooks: any i2c handler? (a fake: monitors)
-        if k is not None and (h.i2c if h is not None else k.monitors):
+        h = getattr(k, "_h", None)  # kernel hooks: any i2c handler or recorder? (a fake: monitors)
+        if k is not None and ((h.i2c or k._rec is not None) if h is not None else k.monitors):
             k.i2c_event(self.name, addr, rw, len(data), start, dur, RESULT_NAMES[code])
         if self.record or self.on_transaction is not None:
             self._record(addr, rw, data, start, dur, code, task)

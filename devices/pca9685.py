@@ -169,7 +169,8 @@ class PCA9685(I2CDevice):
         k = self.kernel
         if k is not None:  # the event only matters to a monitor handling events (a fake: any)
             h = getattr(k, "_h", None)
-            if not (h.event if h is not None else getattr(k, "monitors", True)):
+            if not ((h.event or k._rec is not None) if h is not None
+                    else getattr(k, "monitors", True)):
                 k = None
         for ch in range(16):
             if new[ch] != old[ch]:

@@ -493,8 +493,7 @@ def _notify(k: Any, t: Any, value: int, action: int, prev_ref: Any = None) -> in
     elif action != eNoAction:
         k._misuse(f"xTaskNotify: unknown eNotifyAction {action}")
     if k._mon:
-        for hook in k._h.api:
-            hook(k.now_ns, k.actor, "notify", t, bool(result), t.notify_value)
+        k._api_event("notify", t, bool(result), t.notify_value)
         for hook in k._h.sync:
             hook(k.now_ns, k.actor, ("notify", t), True)
     if prev_state == _WAITING and t.state == "blocked":
@@ -562,8 +561,7 @@ def ulTaskNotifyTake(xClearCountOnExit: int, xTicksToWait: int) -> int:
             for hook in k._h.sync:
                 hook(k.now_ns, t, ("notify", t), False)
     if k._mon:
-        for hook in k._h.api:
-            hook(k.now_ns, t, "notify_take", t, bool(v), v)
+        k._api_event("notify_take", t, bool(v), v)
     t.notify_state = _NOT_WAITING
     return v
 
@@ -586,8 +584,7 @@ def xTaskNotifyWait(ulBitsToClearOnEntry: int, ulBitsToClearOnExit: int,
             for hook in k._h.sync:
                 hook(k.now_ns, t, ("notify", t), False)
     if k._mon:
-        for hook in k._h.api:
-            hook(k.now_ns, t, "notify_wait", t, got, t.notify_value)
+        k._api_event("notify_wait", t, got, t.notify_value)
     t.notify_state = _NOT_WAITING
     return pdTRUE if got else pdFALSE
 

@@ -115,6 +115,12 @@ COMPOSITE: dict[str, tuple[str, ...]] = {
 #: the hook get it; the others get its parts at their own points (``HookTable.<hook>_<part>``)
 SPLIT: dict[str, tuple[str, ...]] = {"blocked": ("task_state", "switch")}
 
+#: hooks the kernel records itself into an inline recorder's words (see ``Kernel._rec``): that
+#: monitor is left out of these hooks, as the kernel writes what its methods would have written
+INLINE: frozenset[str] = frozenset(
+    ("switch", "blocked", "task_state", "io_wait", "woken", "api", "crit", "isr", "event", "i2c",
+     "signal", "range"))
+
 
 def _handles(m: Any, name: str) -> bool:
     fn = getattr(m, name, None)
@@ -128,14 +134,17 @@ class HookTable:
     Monitor's own no-ops, and any callable marked ``noop_hook = True``, are left out, so an
     event nobody handles costs one empty loop. A :data:`COMPOSITE` hook is taken from every
     monitor that handles it or any of the hooks its default calls; a :data:`SPLIT` hook only
-    from the monitors that handle it, with ``<hook>_<part>`` lists for the others.
+    from the monitors that handle it, with ``<hook>_<part>`` lists for the others. ``inline``:
+    a monitor the kernel records for itself, left out of the :data:`INLINE` hooks.
     """
 
-    def __init__(self, monitors: tuple[Any, ...]) -> None:
+    def __init__(self, monitors: tuple[Any, ...], inline: Any = None) -> None:
         for name in HOOKS:
             parts = (name, *COMPOSITE.get(name, ()))
+            skip = inline if name in INLINE else None
             fns = tuple(getattr(m, name, None) or MethodType(getattr(Monitor, name), m)
-                        for m in monitors if any(_handles(m, n) for n in parts))
+                        for m in monitors
+                        if m is not skip and any(_handles(m, n) for n in parts))
             setattr(self, name, fns)
         for name, parts in SPLIT.items():
             rest = [m for m in monitors if not _handles(m, name)]

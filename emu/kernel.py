@@ -24,6 +24,7 @@ from greenlet import greenlet
 from emu.choice import Strategy
 from emu.errors import Finding, FreeRTOSError, StopRun, TaskKilled
 from emu.hooks import HookTable
+from emu.trace import format as _tf
 
 _heappush = heapq.heappush
 
@@ -38,6 +39,31 @@ READY, RUNNING, BLOCKED, SUSPENDED, DELETED = "ready", "running", "blocked", "su
 
 _current: Kernel | None = None
 _SWITCHED: Any = object()  # a dispatch not caused by the previous task blocking
+
+# Words the kernel writes for an inline recorder (emu.trace.recorder.Recorder, whose hook
+# methods write the same ones): record codes of emu.trace.format.
+_W_SWITCH, _W_BLOCKED, _W_IO_WAIT, _W_WAKE = _tf.SWITCH, _tf.W_BLOCKED, _tf.W_IO_WAIT, _tf.WAKE
+_W_API, _W_API_FAIL, _W_CRIT, _W_CRIT_EXIT = _tf.API, _tf.W_API_FAIL, _tf.CRIT, _tf.W_CRIT_EXIT
+_W_EVENT, _W_I2C, _W_SIGNAL, _W_RANGE = _tf.EVENT, _tf.W_I2C, _tf.W_SIGNAL, _tf.W_RANGE
+_W_READY, _W_NONE, _W_NO_TASK = _tf.STATE_DISK[READY], _tf.NONE, _tf.NO_TASK
+
+
+def _inline_recorder(monitors: tuple) -> Any:
+    """The first monitor the kernel records for itself (``records_inline``), or None."""
+    for m in monitors:
+        if getattr(m, "records_inline", False):
+            return m
+    return None
+
+
+def _rec_obj(rec: Any, obj: Any) -> int:
+    """The inline recorder's id of ``obj`` when its ``_oget`` missed or could not hash it
+    (the hot paths try ``_oget`` first)."""
+    try:
+        o = rec._oget(obj)
+    except TypeError:  # unhashable: the recorder keys it by identity
+        o = None
+    return rec._obj(obj) if o is None else o
 
 
 def current_kernel() -> Kernel:
@@ -187,7 +213,7 @@ class Kernel:
     __slots__ = (
         "_app_main", "_booted", "_cur", "_dying", "_h", "_hash", "_heap", "_isr_core",
         "_last_instant", "_main_started", "_mask", "_mon", "_n_active", "_n_alive", "_n_wakers",
-        "_next_tid", "_restart_pending", "_rngs", "_same_instant", "_sched", "_seq",
+        "_next_tid", "_rec", "_restart_pending", "_rngs", "_same_instant", "_sched", "_seq",
         "_sp_instant", "_sp_plain", "_sp_same", "_stop", "_strategy", "_until", "actor",
         "boot_count", "boot_ns", "boot_time_ns", "choice_log", "cores", "ended", "failed",
         "findings", "hw", "livelock_limit", "locals", "log", "log_times", "n_choices",
@@ -211,7 +237,8 @@ class Kernel:
         self.livelock_limit = livelock_limit
         self.boot_time_ns = int(boot_time_ms * 1e6)
         self._mon: tuple = tuple(monitors)
-        self._h = HookTable(self._mon)
+        self._rec = _inline_recorder(self._mon)
+        self._h = HookTable(self._mon, self._rec)
         self._sp_plain = not self._h.sched_point and self._strategy is None
         self.now_ns = 0
         self.findings: list[Finding] = []
@@ -278,7 +305,8 @@ class Kernel:
     def attach(self, monitor: Any) -> None:
         """Attach a monitor (see :mod:`emu.hooks`) to this kernel."""
         self._mon = self._mon + (monitor,)
-        self._h = HookTable(self._mon)
+        self._rec = _inline_recorder(self._mon)
+        self._h = HookTable(self._mon, self._rec)
         self._sp_plain = not self._h.sched_point and self._strategy is None
         if _current is self and hasattr(monitor, "on_start"):
             monitor.on_start(self)
@@ -542,6 +570,8 @@ class Kernel:
         task.wait_obj = None
         task.state = SUSPENDED
         if self._mon:
+            if self._rec is not None:
+                self._rec.task_state(self.now_ns, task, SUSPENDED, "suspended", None)
             for hook in self._h.task_state:
                 hook(self.now_ns, task, SUSPENDED, "suspended", None)
         if task is me:
@@ -645,6 +675,38 @@ class Kernel:
                             self._arm_rr_tick(core)
                             break
         if prev is not t and self._mon:
+            rec = self._rec
+            if rec is not None:  # Recorder.switch / .blocked, inline
+                b = t.id
+                try:
+                    known = rec._prio[b] == t.prio
+                except IndexError:
+                    known = False
+                if not known:
+                    if reason is _SWITCHED:
+                        rec.switch(now, cid, prev, t)
+                    else:
+                        rec.blocked(now, prev, reason, obj, cid, t)
+                else:
+                    w = rec._buf
+                    if reason is _SWITCHED:
+                        w += (_W_SWITCH, now, cid, b)
+                    else:
+                        r = -1 if reason is None else rec._sget(reason)
+                        if r is None:
+                            r = rec._str(reason)
+                        if obj is None:
+                            o = -1
+                        else:
+                            try:
+                                o = rec._oget(obj)
+                            except TypeError:
+                                o = None
+                            if o is None:
+                                o = _rec_obj(rec, obj)
+                        w += (_W_BLOCKED, now, prev.id, r, o, cid, b)
+                    if len(w) >= rec._limit:
+                        rec._flush()
             if reason is _SWITCHED:
                 for hook in self._h.switch:
                     hook(now, cid, prev, t)
@@ -958,6 +1020,32 @@ class Kernel:
         """An I/O wait with nothing in between: the core idles until ``wake``, then resumes
         ``t``; the monitors see (as ``io_wait``) the states and switches of the slow path."""
         hooks = self._h.io_wait
+        rec = self._rec
+        if rec is not None:  # Recorder.io_wait, inline
+            a = t.id
+            try:
+                known = rec._prio[a] == t.prio
+            except IndexError:
+                known = False
+            if known:
+                r = rec._sget(reason)
+                if r is None:
+                    r = rec._str(reason)
+                if obj is None:
+                    o = -1
+                else:
+                    try:
+                        o = rec._oget(obj)
+                    except TypeError:
+                        o = None
+                    if o is None:
+                        o = _rec_obj(rec, obj)
+                w = rec._buf
+                w += (_W_IO_WAIT, self.now_ns, a, r, o, core.id, core.idle.id, wake)
+                if len(w) >= rec._limit:
+                    rec._flush()
+            else:
+                rec.io_wait(self.now_ns, wake, core.id, t, core.idle, reason, obj)
         if hooks:
             now = self.now_ns
             for hook in hooks:
@@ -1025,11 +1113,24 @@ class Kernel:
         """Tell the monitors ``t`` is ready: woken by the actor's operation on ``obj`` (one
         ``woken`` call for wake and ready), or (``obj`` None) by time or the scheduler."""
         t.state = READY
+        rec = self._rec
         if obj is not None:
             a = self.actor
+            if rec is not None:  # Recorder.woken, inline
+                try:
+                    o = rec._oget(obj)
+                except TypeError:
+                    o = None
+                if o is None:
+                    o = _rec_obj(rec, obj)
+                w = rec._buf
+                w += (_W_WAKE, self.now_ns, _W_NO_TASK if a is None else a.id, o, t.id)
             for hook in self._h.woken:
                 hook(self.now_ns, a, obj, t)
         else:
+            if rec is not None:  # Recorder.task_state "ready", inline
+                w = rec._buf
+                w += (_W_READY, self.now_ns, t.id)
             for hook in self._h.task_state:
                 hook(self.now_ns, t, READY, None, None)
 
@@ -1138,6 +1239,18 @@ class Kernel:
     def _crit_event(self, core: Core, mux: Any, enter: bool, spin: int) -> None:
         if self._mon:
             h = self._h
+            rec = self._rec
+            if rec is not None:  # Recorder.crit, inline
+                o = rec._oget(mux)
+                if o is None:
+                    o = _rec_obj(rec, mux)
+                w = rec._buf
+                if enter:
+                    w += (_W_CRIT, self.now_ns, core.id, o, spin)
+                else:
+                    w += (_W_CRIT_EXIT, self.now_ns, core.id, o)
+                if len(w) >= rec._limit:
+                    rec._flush()
             for hook in h.crit:
                 hook(self.now_ns, core.id, mux, enter, spin)
             if h.sync:
@@ -1209,6 +1322,8 @@ class Kernel:
         self.actor = core.isr_actor
         core.in_isr = True
         if self._mon:
+            if self._rec is not None:
+                self._rec.isr(self.now_ns, core_id, name, True)
             for hook in self._h.isr:
                 hook(self.now_ns, core_id, name, True)
         try:
@@ -1222,6 +1337,8 @@ class Kernel:
             self._isr_core = prev_isr
             self.actor = self._cur if prev_isr is None else prev_isr.isr_actor
             if self._mon:
+                if self._rec is not None:
+                    self._rec.isr(self.now_ns, core_id, name, False)
                 for hook in self._h.isr:
                     hook(self.now_ns, core_id, name, False)
         if core.yield_pending and self._can_preempt(core):
@@ -1282,12 +1399,18 @@ class Kernel:
         self.log_times.append(self.now_ns)
         self._hash = hash((self._hash, zlib.crc32(line.encode())))
         if self._mon:
+            if self._rec is not None:
+                self._rec_event("serial", {"line": line})
             for hook in self._h.event:
                 hook(self.now_ns, self.actor, "serial", {"line": line})
 
     def event(self, kind: str, fields: dict[str, Any] | None = None, /, **kw: Any) -> None:
         """A device, bus or user event for the monitors and the trace: its fields as keywords,
         or as a dict the monitors may keep (pass a fresh one)."""
+        if self._rec is not None:
+            if fields is None:
+                fields = kw
+            self._rec_event(kind, fields)
         hooks = self._h.event
         if hooks:
             a = self.actor
@@ -1296,14 +1419,70 @@ class Kernel:
             for hook in hooks:
                 hook(self.now_ns, a, kind, fields)
 
+    def _rec_event(self, kind: str, fields: Any) -> None:
+        """Recorder.event, inline: the record, and its fields kept for the chunk."""
+        rec = self._rec
+        a = self.actor
+        k = rec._sget(kind)
+        if k is None:
+            k = rec._str(kind)
+        rec._fields.append(fields)
+        w = rec._buf
+        w += (_W_EVENT, self.now_ns, _W_NO_TASK if a is None else a.id, k)
+        if len(w) >= rec._limit:
+            rec._flush()
+
+    def _api_event(self, op: str, obj: Any, ok: bool, value: Any = None,
+                   sync: bool | None = None) -> None:
+        """Report the actor's RTOS API event ``op`` on ``obj`` to the monitors; ``sync`` True:
+        it released ``obj`` (the edge is reported first), False: it acquired it (after)."""
+        h = self._h
+        a = self.actor
+        t = self.now_ns
+        if sync is True:
+            for hook in h.sync:
+                hook(t, a, obj, True)
+        rec = self._rec
+        if rec is not None:  # Recorder.api, inline
+            p = rec._sget(op)
+            if p is None:
+                p = rec._str(op)
+            o = rec._oget(obj)  # kernel objects hash by identity
+            if o is None:
+                o = _rec_obj(rec, obj)
+            v = value
+            if v.__class__ is not int:  # counts, depths and masks; None for "no value"
+                v = int(v) if isinstance(v, int) else _W_NONE
+            w = rec._buf
+            w += (_W_API if ok else _W_API_FAIL, t, _W_NO_TASK if a is None else a.id, p, o, v)
+            if len(w) >= rec._limit:
+                rec._flush()
+        for hook in h.api:
+            hook(t, a, op, obj, ok, value)
+        if sync is False:
+            for hook in h.sync:
+                hook(t, a, obj, False)
+
     @property
     def wants_events(self) -> bool:
         """Whether a monitor takes :meth:`event` (so callers can skip building one)."""
-        return bool(self._h.event)
+        return bool(self._h.event) or self._rec is not None
 
     def i2c_event(self, bus: str, addr: int, rw: str, nbytes: int, start_ns: int, dur_ns: int,
                   result: str) -> None:
         """An I2C transaction segment for the monitors and the trace (an "i2c" event)."""
+        rec = self._rec
+        if rec is not None:  # Recorder.i2c, inline
+            sget = rec._sget
+            b, r, res = sget(bus), sget(rw), sget(result)
+            if b is None or r is None or res is None:
+                b, r, res = rec._str(bus), rec._str(rw), rec._str(result)
+            a = self.actor
+            w = rec._buf
+            w += (_W_I2C, self.now_ns, _W_NO_TASK if a is None else a.id, b, addr, r, nbytes,
+                  start_ns, dur_ns, res)
+            if len(w) >= rec._limit:
+                rec._flush()
         hooks = self._h.i2c
         if hooks:
             a = self.actor
@@ -1312,6 +1491,17 @@ class Kernel:
 
     def signal_event(self, name: str, value: Any) -> None:
         """A device signal changed (a "signal" event: VCD variable, Perfetto counter)."""
+        rec = self._rec
+        if rec is not None:  # Recorder.signal, inline: the value kept for the chunk
+            n = rec._sget(name)
+            if n is None:
+                n = rec._str(name)
+            rec._fields.append(value)
+            a = self.actor
+            w = rec._buf
+            w += (_W_SIGNAL, self.now_ns, _W_NO_TASK if a is None else a.id, n)
+            if len(w) >= rec._limit:
+                rec._flush()
         hooks = self._h.signal
         if hooks:
             a = self.actor
@@ -1320,6 +1510,16 @@ class Kernel:
 
     def range_event(self, name: str, begin: bool) -> None:
         """A user range without arguments opened or closed (a "range" event)."""
+        rec = self._rec
+        if rec is not None:  # Recorder.range, inline
+            n = rec._sget(name)
+            if n is None:
+                n = rec._str(name)
+            a = self.actor
+            w = rec._buf
+            w += (_W_RANGE, self.now_ns, _W_NO_TASK if a is None else a.id, n, 1 if begin else 0)
+            if len(w) >= rec._limit:
+                rec._flush()
         hooks = self._h.range
         if hooks:
             a = self.actor

@@ -71,22 +71,6 @@ class KObject:
         if self.deleted:
             self.k._misuse(f"{what}: use of deleted {self.describe()} (created at {self.site})")
 
-    def _api(self, op: str, ok: bool, value: Any = None, sync: bool | None = None) -> None:
-        """Report an API event to the monitors; ``sync`` True: it released this object (the
-        edge is reported first), False: it acquired it (the edge is reported after)."""
-        k = self.k
-        h = k._h
-        a = k.actor
-        t = k.now_ns
-        if sync is True:
-            for hook in h.sync:
-                hook(t, a, self, True)
-        for hook in h.api:
-            hook(t, a, op, self, ok, value)
-        if sync is False:
-            for hook in h.sync:
-                hook(t, a, self, False)
-
 
 class Semaphore(KObject):
     """Binary, counting, mutex and recursive-mutex semaphores (FreeRTOS semantics)."""
@@ -109,7 +93,7 @@ class Semaphore(KObject):
     def _after_timeout(self, t: Task) -> None:
         """vTaskPriorityDisinheritAfterTimeout: lower the holder to what the waiters still need."""
         if self.k._mon:
-            self._api("timeout", False, self.count)
+            self.k._api_event("timeout", self, False, self.count)
         h = self.holder
         if self.is_mutex and h is not None and len(h.held) == 1:
             need = max([w.prio for w in self.takers.tasks] + [h.base_prio])
@@ -134,7 +118,7 @@ class Semaphore(KObject):
             if self.holder is me:
                 self.recursion += 1
                 if self.k._mon:
-                    self._api("take", True, self.recursion)
+                    self.k._api_event("take", self, True, self.recursion)
                 return True
         elif self._is_recursive:
             k._misuse(f"xSemaphoreTake on recursive {self.describe()}: use "
@@ -151,7 +135,7 @@ class Semaphore(KObject):
                 return True
             if left == 0:
                 if self.k._mon:
-                    self._api("take", False, self.count)
+                    self.k._api_event("take", self, False, self.count)
                 return False
             if self.is_mutex and self.holder is me:
                 k._misuse(f"task '{me.name}' takes {self.describe()} it already holds "
@@ -172,7 +156,7 @@ class Semaphore(KObject):
             if me is not None:
                 me.held.append(self)
         if self.k._mon:
-            self._api("take", True, self.count, sync=False)
+            self.k._api_event("take", self, True, self.count, sync=False)
 
     def give(self, recursive: bool = False, from_isr: bool = False) -> bool:
         k = self.k
@@ -195,7 +179,7 @@ class Semaphore(KObject):
             self.recursion -= 1
             if self.recursion > 0:
                 if self.k._mon:
-                    self._api("give", True, self.recursion)
+                    self.k._api_event("give", self, True, self.recursion)
                 return True
             self.holder = None
             me.held.remove(self)
@@ -203,11 +187,11 @@ class Semaphore(KObject):
                 k.set_priority(me, me.base_prio)  # disinherit when it holds no mutex
         elif self.count >= self.max_count:
             if self.k._mon:
-                self._api("give", False, self.count)
+                self.k._api_event("give", self, False, self.count)
             return False
         if k._mon:
             self.count += 1
-            self._api("give", True, self.count, sync=True)
+            self.k._api_event("give", self, True, self.count, sync=True)
         else:
             self.count += 1
         takers = self.takers.tasks
@@ -273,7 +257,7 @@ class Queue(KObject):
 
     def _after_timeout(self, t: Task) -> None:
         if self.k._mon:
-            self._api("timeout", False, len(self.items))
+            self.k._api_event("timeout", self, False, len(self.items))
 
     def send(self, item: Any, ticks: int, front: bool = False, from_isr: bool = False) -> bool:
         k = self.k
@@ -287,7 +271,7 @@ class Queue(KObject):
             left = 0 if from_isr else remaining(k, ticks, deadline)
             if left == 0:
                 if self.k._mon:
-                    self._api("send", False, len(self.items))
+                    self.k._api_event("send", self, False, len(self.items))
                 return False
             if deadline is None:
                 deadline = k.tick_now() + ticks
@@ -305,7 +289,7 @@ class Queue(KObject):
         else:
             self.items.append(item)
         if self.k._mon:
-            self._api("send", True, len(self.items), sync=True)
+            self.k._api_event("send", self, True, len(self.items), sync=True)
         w = self.receivers.pop()
         if w is not None:
             self.k.wake(w, True, self)
@@ -324,7 +308,7 @@ class Queue(KObject):
         self.items.clear()
         if lost:
             if self.k._mon:
-                self._api("overwrite", True, lost)
+                self.k._api_event("overwrite", self, True, lost)
         self._put(item, False)
         if not from_isr:
             k._maybe_yield()
@@ -341,7 +325,7 @@ class Queue(KObject):
             left = 0 if from_isr else remaining(k, ticks, deadline)
             if left == 0:
                 if self.k._mon:
-                    self._api("peek" if peek else "receive", False, 0)
+                    self.k._api_event("peek" if peek else "receive", self, False, 0)
                 return False, None
             if deadline is None:
                 deadline = k.tick_now() + ticks
@@ -351,14 +335,14 @@ class Queue(KObject):
         if peek:
             item = self.items[0]
             if self.k._mon:
-                self._api("peek", True, len(self.items), sync=False)
+                self.k._api_event("peek", self, True, len(self.items), sync=False)
             w = self.receivers.pop()  # a peek leaves the item: let the next receiver try
             if w is not None:
                 k.wake(w, True, self)
             return True, copy_item(item, 0, "xQueuePeek", k)
         item = self.items.pop(0)
         if self.k._mon:
-            self._api("receive", True, len(self.items), sync=False)
+            self.k._api_event("receive", self, True, len(self.items), sync=False)
         w = self.senders.pop()
         if w is not None:
             k.wake(w, True, self)
@@ -390,7 +374,7 @@ class EventGroup(KObject):
 
     def _after_timeout(self, t: Task) -> None:
         if self.k._mon:
-            self._api("evt_wait", False, self.bits)
+            self.k._api_event("evt_wait", self, False, self.bits)
 
     @staticmethod
     def _met(bits: int, want: int, wait_all: bool) -> bool:
@@ -404,7 +388,7 @@ class EventGroup(KObject):
             self._alive("xEventGroupSetBits")
         self.bits |= bits & self.BITS
         if self.k._mon:
-            self._api("evt_set", True, self.bits, sync=True)
+            self.k._api_event("evt_set", self, True, self.bits, sync=True)
         clear = 0
         keep = []
         woken = []
@@ -432,7 +416,7 @@ class EventGroup(KObject):
         before = self.bits
         self.bits &= ~bits
         if self.k._mon:
-            self._api("evt_clear", True, self.bits)
+            self.k._api_event("evt_clear", self, True, self.bits)
         return before
 
     def wait(self, want: int, clear_exit: bool, wait_all: bool, ticks: int) -> int:
@@ -445,18 +429,18 @@ class EventGroup(KObject):
             if clear_exit:
                 self.bits &= ~want
             if self.k._mon:
-                self._api("evt_wait", True, value, sync=False)
+                self.k._api_event("evt_wait", self, True, value, sync=False)
             return value
         if ticks == 0:
             if self.k._mon:
-                self._api("evt_wait", False, self.bits)
+                self.k._api_event("evt_wait", self, False, self.bits)
             return self.bits
         me = k._check_may_block("xEventGroupWaitBits")
         self.waiters.append((me, want, wait_all, clear_exit))
         got = k.block("event", self, ticks)
         if got:
             if self.k._mon:
-                self._api("evt_wait", True, got[1], sync=False)
+                self.k._api_event("evt_wait", self, True, got[1], sync=False)
             return got[1]
         return self.bits
 

@@ -98,8 +98,7 @@ class TimerService:
                 else:
                     self.disarm(t)
                 if k._mon:
-                    for hook in k._h.api:
-                        hook(k.now_ns, k.actor, "timer_fire", t, True, None)
+                    k._api_event("timer_fire", t, True, None)
                 _edge(k, t, False)
                 t.callback(t)
             active = [t.expiry for t in self.timers if t.active]

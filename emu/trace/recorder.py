@@ -15,8 +15,8 @@ import struct
 from collections.abc import Callable
 from typing import IO, Any
 
+from emu import kernel as kernel_mod  # the module: the kernel imports the trace format
 from emu.hooks import Monitor
-from emu.kernel import NS_PER_TICK, Task
 from emu.trace import format as F
 from emu.trace.reader import Trace
 from emu.trace.sink import ChunkSink
@@ -48,13 +48,17 @@ class Recorder(Monitor):
     ``path``: stream to this file (else kept compressed in memory); ``meta``: JSON-able run
     description stored in the header (the seed is added at the start of the run);
     ``chunk_words``: words per chunk; ``level``: zlib level (0: store); ``threaded``: compress
-    and write on a worker thread (the bytes are the same either way).
+    and write on a worker thread; ``inline``: let the kernel write the words of its hottest
+    events itself (:data:`emu.hooks.INLINE`) instead of calling these hook methods (the bytes
+    are the same either way).
     """
 
     def __init__(self, path: str | os.PathLike | None = None, *,
                  meta: dict[str, Any] | None = None, chunk_words: int = 1 << 16,
-                 level: int = 1, threaded: bool = True) -> None:
+                 level: int = 1, threaded: bool = True, inline: bool = True) -> None:
         self.path = os.fspath(path) if path is not None else None
+        #: the kernel writes the INLINE hooks' words into ``_buf`` itself (see Kernel._rec)
+        self.records_inline = inline
         self.meta = dict(meta or {})
         self._limit = max(64, int(chunk_words))
         self._level = level
@@ -117,7 +121,7 @@ class Recorder(Monitor):
         if o is None:
             return -1
         task = None
-        if o.__class__ is Task:
+        if o.__class__ is kernel_mod.Task:
             task, o = o, ("notify", o)
         try:
             i = self._objs.get(o)
@@ -157,7 +161,8 @@ class Recorder(Monitor):
     @staticmethod
     def _obj_row(o: Any) -> tuple[str, str | None]:
         """(kind, name) of an object; name None when it has none of its own."""
-        if isinstance(o, tuple) and len(o) == 2 and o[0] == "notify" and o[1].__class__ is Task:
+        if isinstance(o, tuple) and len(o) == 2 and o[0] == "notify" \
+                and o[1].__class__ is kernel_mod.Task:
             return "notify", f"notify {o[1].name}"
         if isinstance(o, str):
             return "object", o
@@ -220,10 +225,12 @@ class Recorder(Monitor):
             sink.put(b"EVTF", len(fields), fraw, max(level, 1))
             self._fields = []
         self.n_words += len(buf)
-        self._buf = []
+        self._buf.clear()  # the same list: an inline-recording kernel holds it
 
     # ---------------------------------------------------------------- Monitor
-    # Hot paths inline the interning lookups: a recorded event is one list extend.
+    # Hot paths inline the interning lookups: a recorded event is one list extend. The kernel
+    # writes the same words itself for the INLINE hooks of an inline recorder (emu.kernel):
+    # a change to one of those methods must be made there too (tests compare the two).
 
     def on_start(self, kernel: Any) -> None:
         self._kernel = kernel
@@ -232,7 +239,7 @@ class Recorder(Monitor):
         self._register_all()
         if "seed" not in self.meta:
             self.meta["seed"] = kernel.seed
-            self.meta.setdefault("ns_per_tick", NS_PER_TICK)
+            self.meta.setdefault("ns_per_tick", kernel_mod.NS_PER_TICK)
         t = kernel.now_ns
         self._last_t = max(self._last_t, t)
         self._buf += (F.START, t, kernel.boot_count)
