@@ -4,11 +4,12 @@
 
 Prints, per workload, the wall-clock time of the kernel run (``k.run`` plus closing the
 trace) with no monitor attached ("off"), and the ratios to it of: a no-op monitor taking the
-same hooks (the kernel's own cost of reporting them), a :class:`~emu.trace.Recorder` keeping
-the trace in memory, and one streaming it to a file (goal: at most 1.5); the words recorded and
-the recording's absolute cost per word (memory minus off); then the same in process CPU time,
-which also counts the recorder's compression thread. Runs are
-interleaved and the best of ``--repeat`` is kept, which filters out noise from other
+recorder's events through the hook methods (what delivering them to any monitor costs; the
+recorder itself has the kernel write its hottest records inline, without those calls), a
+:class:`~emu.trace.Recorder` keeping the trace in memory, and one streaming it to a file (goal:
+at most 1.5); the words recorded and the recording's absolute cost per word (memory minus
+off); then the same in process CPU time, which also counts the recorder's compression thread.
+Runs are interleaved and the best of ``--repeat`` is kept, which filters out noise from other
 processes.
 """
 
@@ -141,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     modes = ("off", "hooks", "memory", "file")
     over = False
     print(f"recording cost, best of {args.repeat}, {args.until_ms:g} ms of virtual time each "
-          f"(hooks: the kernel delivering the recorder's hooks to a no-op monitor)")
+          f"(hooks: the recorder's events delivered to a no-op monitor's hook methods)")
     print(f"{'workload':10} {'clock':5} {'off s':>7} {'hooks/off':>9} {'memory/off':>10} "
           f"{'file/off':>9} {'words':>8} {'ns/word':>7}")
     with tempfile.TemporaryDirectory() as tmp:

@@ -53,4 +53,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # the subcommands raise emu.cli.CliError: run main from that module, not this __main__ copy
+    from emu.cli import main as _main
+    sys.exit(_main())

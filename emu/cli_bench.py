@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import sys
+from pathlib import Path
+from types import ModuleType
 
 from emu.cli import CliError
 
@@ -29,8 +32,19 @@ def bench_command(args: argparse.Namespace) -> int:
     mod_name = BENCHMARKS.get(args.name)
     if mod_name is None:
         raise CliError(f"unknown benchmark {args.name!r}; choose from {', '.join(BENCHMARKS)}")
+    return int(_load(args.name, mod_name).main(args.rest) or 0)
+
+
+def _load(name: str, mod_name: str) -> ModuleType:
+    """Import a benchmark module from ``bench/`` beside the ``emu`` package (the source tree:
+    benchmarks are not installed), whatever the current directory."""
+    root = str(Path(__file__).resolve().parent.parent)
+    if (Path(root) / "bench" / "__init__.py").is_file() and root not in sys.path:
+        sys.path.append(root)
     try:
-        mod = importlib.import_module(mod_name)
+        return importlib.import_module(mod_name)
     except ModuleNotFoundError as e:
-        raise CliError(f"benchmark {args.name!r} is not available in this tree ({e})") from e
-    return int(mod.main(args.rest) or 0)
+        if e.name not in ("bench", mod_name):
+            raise
+        raise CliError(f"benchmark {name!r} needs the source tree's bench/ folder, which "
+                       f"is not beside {root}/emu") from e

@@ -60,8 +60,7 @@ eNoAction, eSetBits, eIncrement, eSetValueWithOverwrite, eSetValueWithoutOverwri
 _NOT_WAITING, _WAITING, _RECEIVED = 0, 1, 2
 
 
-def _k():
-    return current_kernel()
+_k = current_kernel  # the running kernel (an alias: one call less on every API call)
 
 
 def _set_out(ref: Any, value: Any) -> None:

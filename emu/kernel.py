@@ -763,6 +763,17 @@ class Kernel:
         self._mask |= 1 << prio
         if self._mon:
             self._announce_ready(t, obj)
+        aff = t.affinity
+        if aff is not None:
+            # fast path (what _preempt_for does here): a pinned task whose core idles and may
+            # switch runs at once
+            core = self.cores[aff]
+            idle = core.current
+            if idle.is_idle and not (core.crit or core.sched_suspended or core.in_isr):
+                idle.state = READY
+                idle.core = None
+                self._dispatch(core, t)
+                return
         self._preempt_for(t, waker_core)
 
     def _preempt_for(self, t: Task, waker_core: int | None = None) -> None:
@@ -940,7 +951,14 @@ class Kernel:
         Returns what the waker passed to :meth:`wake`, or ``None`` on timeout. ``checked``:
         the caller already ran ``_check_may_block``.
         """
-        t = self._cur if checked else self._check_may_block(reason)
+        t = self._cur
+        if not checked:  # _check_may_block, when all is well
+            if self._dying or self._isr_core is not None or t is None:
+                t = self._check_may_block(reason)
+            else:
+                c = self.cores[t.core]
+                if c.crit or c.sched_suspended:
+                    t = self._check_may_block(reason)
         core = self.cores[t.core]
         core.runnable = False  # a task running Python code has no cost segment in flight
         t.core = None
@@ -964,8 +982,9 @@ class Kernel:
         else:
             t.forever = False
             b = self.boot_ns  # ticks count from the boot
-            self._at(((now - b) // NS_PER_TICK + int(ticks)) * NS_PER_TICK + b, self._timeout,
-                     t, gen)
+            seq = self._seq = self._seq + 1  # _at, inline
+            _heappush(self._heap, [((now - b) // NS_PER_TICK + int(ticks)) * NS_PER_TICK + b,
+                                   seq, self._timeout, (t, gen), True])
         if self._mon:
             for hook in self._h.blocked_task_state:
                 hook(now, t, BLOCKED, reason, obj)
