@@ -168,9 +168,8 @@ class PCA9685(I2CDevice):
         self.outputs = new
         k = self.kernel
         if k is not None:  # the event only matters to a monitor handling events (a fake: any)
-            h = getattr(k, "_h", None)
-            if not ((h.event or k._rec is not None) if h is not None
-                    else getattr(k, "monitors", True)):
+            wants = getattr(k, "wants_events", None)
+            if not (wants if wants is not None else getattr(k, "monitors", True)):
                 k = None
         for ch in range(16):
             if new[ch] != old[ch]:
