@@ -41,7 +41,9 @@ _current: Kernel | None = None
 _SWITCHED: Any = object()  # a dispatch not caused by the previous task blocking
 
 # Words the kernel writes for an inline recorder (emu.trace.recorder.Recorder, whose hook
-# methods write the same ones): record codes of emu.trace.format.
+# methods write the same ones): record codes of emu.trace.format. The inline code looks an
+# object up with the recorder's ``_oget`` and registers it with ``_obj`` on a miss (``_obj``
+# keys an unhashable object by identity, as the hook methods do).
 _W_SWITCH, _W_BLOCKED, _W_IO_WAIT, _W_WAKE = _tf.SWITCH, _tf.W_BLOCKED, _tf.W_IO_WAIT, _tf.WAKE
 _W_API, _W_API_FAIL, _W_CRIT, _W_CRIT_EXIT = _tf.API, _tf.W_API_FAIL, _tf.CRIT, _tf.W_CRIT_EXIT
 _W_EVENT, _W_I2C, _W_SIGNAL, _W_RANGE = _tf.EVENT, _tf.W_I2C, _tf.W_SIGNAL, _tf.W_RANGE
@@ -54,16 +56,6 @@ def _inline_recorder(monitors: tuple) -> Any:
         if getattr(m, "records_inline", False):
             return m
     return None
-
-
-def _rec_obj(rec: Any, obj: Any) -> int:
-    """The inline recorder's id of ``obj`` when its ``_oget`` missed or could not hash it
-    (the hot paths try ``_oget`` first)."""
-    try:
-        o = rec._oget(obj)
-    except TypeError:  # unhashable: the recorder keys it by identity
-        o = None
-    return rec._obj(obj) if o is None else o
 
 
 def current_kernel() -> Kernel:
@@ -703,7 +695,7 @@ class Kernel:
                             except TypeError:
                                 o = None
                             if o is None:
-                                o = _rec_obj(rec, obj)
+                                o = rec._obj(obj)
                         w += (_W_BLOCKED, now, prev.id, r, o, cid, b)
                     if len(w) >= rec._limit:
                         rec._flush()
@@ -1058,7 +1050,7 @@ class Kernel:
                     except TypeError:
                         o = None
                     if o is None:
-                        o = _rec_obj(rec, obj)
+                        o = rec._obj(obj)
                 w = rec._buf
                 w += (_W_IO_WAIT, self.now_ns, a, r, o, core.id, core.idle.id, wake)
                 if len(w) >= rec._limit:
@@ -1141,7 +1133,7 @@ class Kernel:
                 except TypeError:
                     o = None
                 if o is None:
-                    o = _rec_obj(rec, obj)
+                    o = rec._obj(obj)
                 w = rec._buf
                 w += (_W_WAKE, self.now_ns, _W_NO_TASK if a is None else a.id, o, t.id)
             for hook in self._h.woken:
@@ -1262,7 +1254,7 @@ class Kernel:
             if rec is not None:  # Recorder.crit, inline
                 o = rec._oget(mux)
                 if o is None:
-                    o = _rec_obj(rec, mux)
+                    o = rec._obj(mux)
                 w = rec._buf
                 if enter:
                     w += (_W_CRIT, self.now_ns, core.id, o, spin)
@@ -1468,7 +1460,7 @@ class Kernel:
                 p = rec._str(op)
             o = rec._oget(obj)  # kernel objects hash by identity
             if o is None:
-                o = _rec_obj(rec, obj)
+                o = rec._obj(obj)
             v = value
             if v.__class__ is not int:  # counts, depths and masks; None for "no value"
                 v = int(v) if isinstance(v, int) else _W_NONE
