@@ -944,13 +944,9 @@ class Kernel:
         the caller already ran ``_check_may_block``.
         """
         t = self._cur
-        if not checked:  # _check_may_block, when all is well
-            if self._dying or self._isr_core is not None or t is None:
-                t = self._check_may_block(reason)
-            else:
-                c = self.cores[t.core]
-                if c.crit or c.sched_suspended:
-                    t = self._check_may_block(reason)
+        if not checked and (t is None or self._dying or self._isr_core is not None
+                            or self.cores[t.core].crit or self.cores[t.core].sched_suspended):
+            t = self._check_may_block(reason)  # reports (or raises) what is wrong
         core = self.cores[t.core]
         core.runnable = False  # a task running Python code has no cost segment in flight
         t.core = None
@@ -986,7 +982,10 @@ class Kernel:
 
     def block_ns(self, ns: int, reason: str = "io", obj: Any = None) -> None:
         """Block the running task for exactly ``ns`` (an I/O wait; its core runs others)."""
-        t = self._check_may_block(reason)
+        t = self._cur
+        if t is None or self._dying or self._isr_core is not None \
+                or self.cores[t.core].crit or self.cores[t.core].sched_suspended:
+            t = self._check_may_block(reason)  # reports (or raises) what is wrong
         if ns <= 0:
             return
         wake = self.now_ns + int(ns)
@@ -1544,6 +1543,11 @@ class Kernel:
             a = self.actor
             for hook in hooks:
                 hook(self.now_ns, a, cell, write, site)
+        elif self._sp_plain:  # sched_point's plain path, inline (accesses are the most of them)
+            n = self.n_sched_points = self.n_sched_points + 1
+            if not n & 1023:
+                self._livelock_sample()
+            return
         self.sched_point()
 
     def locks_held(self, actor: Any) -> tuple:
