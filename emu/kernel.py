@@ -684,18 +684,7 @@ class Kernel:
                     if reason is _SWITCHED:
                         w += (_W_SWITCH, now, cid, b)
                     else:
-                        r = -1 if reason is None else rec._sget(reason)
-                        if r is None:
-                            r = rec._str(reason)
-                        if obj is None:
-                            o = -1
-                        else:
-                            try:
-                                o = rec._oget(obj)
-                            except TypeError:
-                                o = None
-                            if o is None:
-                                o = rec._obj(obj)
+                        r, o = rec._wait_ids(reason, obj)
                         w += (_W_BLOCKED, now, prev.id, r, o, cid, b)
                     if len(w) >= rec._limit:
                         rec._flush()
@@ -1038,18 +1027,7 @@ class Kernel:
             except IndexError:
                 known = False
             if known:
-                r = rec._sget(reason)
-                if r is None:
-                    r = rec._str(reason)
-                if obj is None:
-                    o = -1
-                else:
-                    try:
-                        o = rec._oget(obj)
-                    except TypeError:
-                        o = None
-                    if o is None:
-                        o = rec._obj(obj)
+                r, o = rec._wait_ids(reason, obj)
                 w = rec._buf
                 w += (_W_IO_WAIT, self.now_ns, a, r, o, core.id, core.idle.id, wake)
                 if len(w) >= rec._limit:

@@ -138,15 +138,18 @@ class Recorder(Monitor):
             self._objs[task] = i  # the notify api names the task itself
         return i
 
-    def _any_obj(self, obj: Any) -> int:
-        """The id of an object a wait names (any object, or None: -1)."""
+    def _wait_ids(self, reason: str | None, obj: Any) -> tuple[int, int]:
+        """The ids of a wait's reason and object (-1: none), as BLOCKED and IO_WAIT store."""
+        r = -1 if reason is None else self._sget(reason)
+        if r is None:
+            r = self._str(reason)
         if obj is None:
-            return -1
+            return r, -1
         try:
             o = self._oget(obj)
         except TypeError:
             o = None
-        return self._obj(obj) if o is None else o
+        return r, self._obj(obj) if o is None else o
 
     def _str(self, s: str | None) -> int:
         if s is None:
@@ -287,10 +290,8 @@ class Recorder(Monitor):
         if code != _BLOCKED_W:
             buf += (code, t_ns, a)
             return
-        r = -1 if reason is None else self._sget(reason)
-        if r is None:
-            r = self._str(reason)
-        buf += (_BLOCKED_W, t_ns, a, r, self._any_obj(obj))
+        r, o = self._wait_ids(reason, obj)
+        buf += (_BLOCKED_W, t_ns, a, r, o)
         if len(buf) >= self._limit:
             self._flush()
 
@@ -303,11 +304,9 @@ class Recorder(Monitor):
         if not known:
             Monitor.blocked(self, t_ns, task, reason, obj, core, nxt)  # the switch notes it
             return
-        r = -1 if reason is None else self._sget(reason)
-        if r is None:
-            r = self._str(reason)
+        r, o = self._wait_ids(reason, obj)
         buf = self._buf
-        buf += (_BLOCKED_SW, t_ns, task.id, r, self._any_obj(obj), core, b)
+        buf += (_BLOCKED_SW, t_ns, task.id, r, o, core, b)
         if len(buf) >= self._limit:
             self._flush()
 
@@ -321,11 +320,9 @@ class Recorder(Monitor):
         if not known:
             Monitor.io_wait(self, t_ns, wake_ns, core, task, idle, reason, obj)
             return
-        r = self._sget(reason)
-        if r is None:
-            r = self._str(reason)
+        r, o = self._wait_ids(reason, obj)
         buf = self._buf
-        buf += (_IO_WAIT, t_ns, a, r, self._any_obj(obj), core, idle.id, wake_ns)
+        buf += (_IO_WAIT, t_ns, a, r, o, core, idle.id, wake_ns)
         if len(buf) >= self._limit:
             self._flush()
 
