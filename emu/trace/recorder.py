@@ -2,7 +2,9 @@
 
 Attach it with ``Kernel(monitors=[rec])``. Records name a task by its kernel id (the task table
 maps boot and id to the task); kernel objects and strings are interned to small integers in
-order of first appearance; each event costs a dict lookup or two and one list extend. Every
+order of first appearance; each event costs a dict lookup or two and one list extend, which
+the kernel does itself for the hottest events (``emu.hooks.INLINE``; ``inline=False`` takes
+them through the hook methods below instead, with the same bytes). Every
 ``chunk_words`` words the buffer is compressed and written to the file (or kept compressed in
 memory), so a long run holds at most one raw chunk.
 """
