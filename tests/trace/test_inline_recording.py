@@ -143,7 +143,7 @@ def every_kind() -> None:
 def _record(prog: Any, until: float, inline: bool, order: str = "alone",
             chunk_words: int = 1 << 16) -> bytes:
     rec = Recorder(inline=inline, chunk_words=chunk_words, threaded=False)
-    others = [default_detectors()] if order != "alone" else []
+    others = [default_detectors(stop="never")] if order != "alone" else []
     monitors = [rec, *others] if order == "first" else [*others, rec]
     k = Kernel(seed=3, monitors=monitors, stop_on="never")
     k.run(prog, until_ms=until)
@@ -207,3 +207,40 @@ def test_the_inline_recorder_is_left_out_of_the_inline_hooks_only():
         assert any(getattr(f, "__self__", None) is other for f in getattr(h, name)), name
     assert [f.__self__ for f in h.on_start] == [rec, other]
     assert [f.__self__ for f in h.task_create] == [rec, other]
+
+
+def _robot_bytes(until_ms: float, inline: bool, summary: bool = False) -> bytes:
+    from emu.assembly import build_robot
+    from emu.run_summary import RunSummary
+    rec = Recorder(inline=inline, threaded=False, chunk_words=4096)
+    robot = build_robot(monitors=[RunSummary(), rec] if summary else [rec])
+    robot.run(until_ms=until_ms)
+    assert robot.kernel.now_ns == until_ms * 1_000_000
+    rec.close()
+    robot.close()
+    return rec._out.getvalue()
+
+
+def test_the_robot_records_the_same_bytes_inline():
+    """The assembled robot: bus segments, PWM and motor events, Serial lines, the firmware's
+    locks and tasks, with many chunk boundaries."""
+    inline = _robot_bytes(2500, True)
+    assert inline == _robot_bytes(2500, False)
+    assert len(inline) > 20_000
+
+
+@pytest.mark.slow
+def test_a_long_robot_run_records_the_same_bytes_inline():
+    """The default scenario's 16 s with the run summary attached, as ``bugbot-emu run``."""
+    assert _robot_bytes(16_000, True, summary=True) == _robot_bytes(16_000, False, summary=True)
+
+
+def test_findings_follow_the_event_they_are_about_wherever_the_recorder_is():
+    """The demo's deadline overruns: the detectors' findings come right after the "overrun"
+    event, with the recorder first or last in the monitor list."""
+    from emu.trace.reader import Trace
+    for order in ("first", "last"):
+        events = list(Trace.from_bytes(_record(demo, 300, True, order)).events())
+        at = [i for i, ev in enumerate(events) if ev[0] == F.FINDING]
+        assert len(at) >= 10
+        assert all(events[i - 1][0] in (F.EVENT, F.FINDING) for i in at)
