@@ -13,12 +13,28 @@ when called.
 
 from __future__ import annotations
 
-from typing import Any
+import importlib
+from typing import TYPE_CHECKING, Any
 
-from emu.trace.analysis import Analysis, analyze
 from emu.trace.format import TraceError
-from emu.trace.reader import Trace, load
-from emu.trace.recorder import Recorder, record
+
+if TYPE_CHECKING:
+    from emu.trace.analysis import Analysis, analyze
+    from emu.trace.reader import Trace, load
+    from emu.trace.recorder import Recorder, record
+
+#: name -> the module of this package that defines it, imported on first use: the kernel
+#: imports this package (for its inline recorder's record codes) without paying for the rest
+_LAZY: dict[str, str] = {"Analysis": "analysis", "analyze": "analysis", "Trace": "reader",
+                         "load": "reader", "Recorder": "recorder", "record": "recorder"}
+
+
+def __getattr__(name: str) -> Any:
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'emu.trace' has no attribute {name!r}")
+    value = globals()[name] = getattr(importlib.import_module(f"emu.trace.{mod}"), name)
+    return value
 
 
 def export_perfetto(trace: Trace, path: str, **kw: Any) -> str:
@@ -48,6 +64,7 @@ EXTENSIONS: dict[str, str] = {".pftrace": "perfetto", ".perfetto-trace": "perfet
 def export_by_extension(source: Recorder | Trace, path: str) -> str:
     """Write ``source`` (a Recorder, closed here, or a Trace) in the format ``path``'s
     extension names (see :data:`EXTENSIONS`); returns the path."""
+    from emu.trace.recorder import Recorder
     trace = source.close() if isinstance(source, Recorder) else source
     low = path.lower()
     fmt = next((f for ext, f in EXTENSIONS.items() if low.endswith(ext)), None)

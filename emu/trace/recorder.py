@@ -17,8 +17,8 @@ import struct
 from collections.abc import Callable
 from typing import IO, Any
 
-from emu import kernel as kernel_mod  # the module: the kernel imports the trace format
 from emu.hooks import Monitor
+from emu.kernel import NS_PER_TICK, Task
 from emu.trace import format as F
 from emu.trace.reader import Trace
 from emu.trace.sink import ChunkSink
@@ -123,7 +123,7 @@ class Recorder(Monitor):
         if o is None:
             return -1
         task = None
-        if o.__class__ is kernel_mod.Task:
+        if o.__class__ is Task:
             task, o = o, ("notify", o)
         try:
             i = self._objs.get(o)
@@ -166,8 +166,7 @@ class Recorder(Monitor):
     @staticmethod
     def _obj_row(o: Any) -> tuple[str, str | None]:
         """(kind, name) of an object; name None when it has none of its own."""
-        if isinstance(o, tuple) and len(o) == 2 and o[0] == "notify" \
-                and o[1].__class__ is kernel_mod.Task:
+        if isinstance(o, tuple) and len(o) == 2 and o[0] == "notify" and o[1].__class__ is Task:
             return "notify", f"notify {o[1].name}"
         if isinstance(o, str):
             return "object", o
@@ -244,7 +243,7 @@ class Recorder(Monitor):
         self._register_all()
         if "seed" not in self.meta:
             self.meta["seed"] = kernel.seed
-            self.meta.setdefault("ns_per_tick", kernel_mod.NS_PER_TICK)
+            self.meta.setdefault("ns_per_tick", NS_PER_TICK)
         t = kernel.now_ns
         self._last_t = max(self._last_t, t)
         self._buf += (F.START, t, kernel.boot_count)
