@@ -56,7 +56,7 @@ class Recorder(Monitor):
     """
 
     def __init__(self, path: str | os.PathLike | None = None, *,
-                 meta: dict[str, Any] | None = None, chunk_words: int = 1 << 16,
+                 meta: dict[str, Any] | None = None, chunk_words: int = 1 << 15,
                  level: int = 1, threaded: bool = True, inline: bool = True) -> None:
         self.path = os.fspath(path) if path is not None else None
         #: the kernel writes the INLINE hooks' words into ``_buf`` itself (see Kernel._rec)

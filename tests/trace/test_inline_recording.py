@@ -141,7 +141,7 @@ def every_kind() -> None:
 
 
 def _record(prog: Any, until: float, inline: bool, order: str = "alone",
-            chunk_words: int = 1 << 16) -> bytes:
+            chunk_words: int = 1 << 15) -> bytes:
     rec = Recorder(inline=inline, chunk_words=chunk_words, threaded=False)
     others = [default_detectors(stop="never")] if order != "alone" else []
     monitors = [rec, *others] if order == "first" else [*others, rec]
