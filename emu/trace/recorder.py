@@ -17,7 +17,7 @@ import struct
 from collections.abc import Callable
 from typing import IO, Any
 
-from emu.hooks import Monitor
+from emu.hooks import INLINE, Monitor
 from emu.kernel import NS_PER_TICK, Task
 from emu.trace import format as F
 from emu.trace.reader import Trace
@@ -52,7 +52,7 @@ class Recorder(Monitor):
     ``chunk_words``: words per chunk; ``level``: zlib level (0: store); ``threaded``: compress
     and write on a worker thread; ``inline``: let the kernel write the words of its hottest
     events itself (:data:`emu.hooks.INLINE`) instead of calling these hook methods (the bytes
-    are the same either way).
+    are the same either way; a subclass that overrides one of those methods is always called).
     """
 
     def __init__(self, path: str | os.PathLike | None = None, *,
@@ -60,7 +60,8 @@ class Recorder(Monitor):
                  level: int = 1, threaded: bool = True, inline: bool = True) -> None:
         self.path = os.fspath(path) if path is not None else None
         #: the kernel writes the INLINE hooks' words into ``_buf`` itself (see Kernel._rec)
-        self.records_inline = inline
+        self.records_inline = inline and all(
+            getattr(type(self), name) is getattr(Recorder, name) for name in INLINE)
         self.meta = dict(meta or {})
         self._limit = max(64, int(chunk_words))
         self._level = level

@@ -244,3 +244,20 @@ def test_findings_follow_the_event_they_are_about_wherever_the_recorder_is():
         at = [i for i, ev in enumerate(events) if ev[0] == F.FINDING]
         assert len(at) >= 10
         assert all(events[i - 1][0] in (F.EVENT, F.FINDING) for i in at)
+
+
+def test_a_subclass_overriding_an_inline_hook_is_called():
+    """The kernel writes the words itself only for the Recorder's own methods."""
+    class NoCrit(Recorder):
+        def crit(self, *args: Any) -> None:
+            self.dropped = getattr(self, "dropped", 0) + 1
+
+    rec = NoCrit(threaded=False)
+    assert not rec.records_inline and Recorder().records_inline
+    k = Kernel(seed=3, monitors=[rec], stop_on="never")
+    assert k._rec is None
+    k.run(every_kind, until_ms=40)
+    trace = rec.close()
+    k.close()
+    assert rec.dropped > 10
+    assert not any(ev[0] == F.CRIT for ev in trace.events())
