@@ -230,7 +230,7 @@ class Recorder(Monitor):
             sink.put(b"EVTF", len(fields), fraw, max(level, 1))
             self._fields = []
         self.n_words += len(buf)
-        self._buf.clear()  # the same list: an inline-recording kernel holds it
+        self._buf = []  # (an inline-recording kernel reads rec._buf afresh at each record)
 
     # ---------------------------------------------------------------- Monitor
     # Hot paths inline the interning lookups: a recorded event is one list extend. The kernel
