@@ -60,6 +60,7 @@ class KObject:
         self.site = site
         self.name = name or f"{self.kind}@{site}"
         self.deleted = False
+        self.lock_class: str | None = None  # lockdep's class name (lockdep_set_class)
 
     def describe(self) -> str:
         return f"{self.kind} '{self.name}'"
@@ -467,7 +468,7 @@ class EventGroup(KObject):
 class PortMux:
     """An ESP-IDF spinlock (``portMUX_TYPE``): owned by a core, recursive on that core."""
 
-    __slots__ = ("owner", "count", "spinners", "deleted", "site", "name")
+    __slots__ = ("owner", "count", "spinners", "deleted", "site", "name", "lock_class")
 
     def __init__(self, site: str, name: str | None = None) -> None:
         self.owner: Any = None
@@ -476,6 +477,7 @@ class PortMux:
         self.deleted = False
         self.site = site
         self.name = name or f"portMUX@{site}"
+        self.lock_class: str | None = None  # lockdep's class name (lockdep_set_class)
 
     @property
     def kind(self) -> str:
