@@ -1,15 +1,19 @@
 # Two commands for a new user: `make run` (the emulated robot) and `make test`.
+# Both install exactly the versions in requirements.lock (pip constraints) on first use.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+LOCK := requirements.lock
+# Constraints reach pip's isolated build environment too, so the build backend is pinned.
+PIN := PIP_CONSTRAINT=$(CURDIR)/$(LOCK)
 
-.PHONY: run test bench lint clean
+.PHONY: run test bench lint lock clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	$(PY) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test,bench]'
+	$(PIN) $(BIN)/pip install --quiet pip setuptools wheel
+	$(PIN) $(BIN)/pip install --quiet -e '.[test,bench]'
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -23,6 +27,16 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+
+# Resolve the newest versions pyproject.toml allows in a scratch venv and write them down.
+lock:
+	rm -rf .lockvenv
+	$(PY) -m venv .lockvenv
+	.lockvenv/bin/pip install --quiet --upgrade pip setuptools wheel
+	.lockvenv/bin/pip install --quiet '.[test,bench]'
+	{ head -n 2 $(LOCK); .lockvenv/bin/pip freeze --all --exclude bugbot-emu; } > $(LOCK).new
+	mv $(LOCK).new $(LOCK)
+	rm -rf .lockvenv build
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -14,7 +14,9 @@
 (and, with ``pct=True``, a PCT seed under it). Hypothesis shrinks a failing plan to fewer,
 earlier and smaller perturbations, usually one or two. :func:`run_schedule` raises
 :class:`ScheduleFailure` with the finding, the plan and the path of a saved replay file
-(``bugbot-emu replay FILE`` repeats it), not only Hypothesis's blob.
+(``bugbot-emu replay FILE`` repeats it), not only Hypothesis's blob. The reported plan is
+1-minimal whatever Hypothesis's shrinker reached: run_schedule drops holds while the run still
+fails, so removing any one hold of the reported plan makes it pass.
 
 Profiles: "ci" (derandomized, no example database; the default) and "dev" (random, with a
 database); the ``BUGBOT_HYPOTHESIS_PROFILE`` environment variable picks one.
@@ -25,7 +27,7 @@ from __future__ import annotations
 import os
 import re
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from typing import Any
 
@@ -159,16 +161,35 @@ def schedules(app_main: Callable[[], Any] | None = None, *, until_ms: float | No
 
 
 class ScheduleFailure(AssertionError):
-    """A schedule showed a failure; the message names the finding, plan and replay file."""
+    """A schedule showed a failure; the message names the finding, plan and replay file.
+
+    ``schedule`` is the 1-minimal failing schedule, ``drawn`` the one that was run first."""
 
     def __init__(self, finding: Finding, schedule: Schedule, replay_path: str | None,
-                 kernel: Kernel) -> None:
+                 kernel: Kernel, drawn: Schedule | None = None) -> None:
         self.finding = finding
         self.schedule = schedule
+        self.drawn = drawn if drawn is not None else schedule
         self.replay_path = replay_path
         self.kernel = kernel
         where = f"\nreplay: bugbot-emu replay {replay_path}" if replay_path else ""
-        super().__init__(f"{finding}\nschedule: {schedule}{where}")
+        was = f" (minimized from {self.drawn})" if self.drawn != schedule else ""
+        super().__init__(f"{finding}\nschedule: {schedule}{was}{where}")
+
+
+def _one_minimal(spec: RunSpec, schedule: Schedule, k: Kernel,
+                 f: Finding) -> tuple[Schedule, Kernel, Finding]:
+    """Drop holds while the run still fails, until dropping any one of them makes it pass."""
+    changed = True
+    while changed and schedule.plan:
+        changed = False
+        for i in range(len(schedule.plan)):
+            fewer = replace(schedule, plan=schedule.plan[:i] + schedule.plan[i + 1:])
+            k2, f2 = spec.run(fewer.strategy())
+            if f2 is not None:
+                schedule, k, f, changed = fewer, k2, f2, True
+                break
+    return schedule, k, f
 
 
 def _default_replay_dir() -> str:
@@ -185,11 +206,14 @@ def run_schedule(app_main: Callable[[], Any], schedule: Schedule, *,
                  until_ms: float | None = 1000.0, check: Check | None = None,
                  detectors: DetectorSet | str | None = "default", accept: Iterable[Accept] = (),
                  fail_on: str = "error", seed: int = 0, replay_dir: str | None = None,
-                 name: str | None = None, program: str | None = None) -> Kernel:
+                 name: str | None = None, program: str | None = None,
+                 minimize: bool = True) -> Kernel:
     """Run ``app_main`` under ``schedule``; raise :class:`ScheduleFailure` if it fails.
 
-    On failure the replay is saved as ``<replay_dir>/<test name>.json`` (overwritten by each
-    failing example, so after shrinking it holds the minimal one).
+    On failure the plan is first made 1-minimal (``minimize``; at most a few extra runs, and
+    only for failing schedules of two or more holds), then the replay is saved as
+    ``<replay_dir>/<test name>.json`` (overwritten by each failing example, so after shrinking
+    it holds the minimal one).
     """
     accept = tuple(accept)
     if detectors == "default":
@@ -201,19 +225,22 @@ def run_schedule(app_main: Callable[[], Any], schedule: Schedule, *,
     k, f = spec.run(schedule.strategy())
     if f is None:
         return k
+    drawn = schedule
+    if minimize and len(schedule) > 1:
+        schedule, k, f = _one_minimal(spec, schedule, k, f)
     path = None
     if replay_dir != "":
         rep = _replay_of(spec, k, f, program or program_spec(app_main), app_main, detectors,
                          "hypothesis", 1)
         path = rep.save(os.path.join(replay_dir or _default_replay_dir(),
                                      (name or _test_name(app_main)) + ".json"))
-    raise ScheduleFailure(f, schedule, path, k)
+    raise ScheduleFailure(f, schedule, path, k, drawn)
 
 
 def fails(app_main: Callable[[], Any], schedule: Schedule, **kw: Any) -> bool:
     """Whether ``schedule`` fails (for ``hypothesis.find`` and measurements; saves nothing)."""
     try:
-        run_schedule(app_main, schedule, replay_dir="", **kw)
+        run_schedule(app_main, schedule, replay_dir="", minimize=False, **kw)
     except ScheduleFailure:
         return True
     return False

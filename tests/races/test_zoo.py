@@ -3,13 +3,20 @@ each correct twin survives 1,000 schedules with no finding."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from dataclasses import replace
+
 import pytest
 from hypothesis import find
 
 from emu.detectors import Accept
 from emu.explore import explore
-from emu.testing import fails, race_settings, schedules
+from emu.testing import ScheduleFailure, fails, race_settings, run_schedule, schedules
 from tests.races.zoo import ZOO, Bug, Way
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 #: Known, accepted findings of the correct twins (a semaphore hand-off is lock-free by design).
 TWIN_ACCEPT = {"flag_handoff": [Accept("lockset", "tests/races/zoo/flag_handoff.py:*")]}
@@ -43,15 +50,28 @@ def test_bug_found_by_exploration_within_budget(bug: Bug, way: Way) -> None:
 
 
 @pytest.mark.parametrize("bug", [pytest.param(b, id=b.name) for b in ZOO])
-def test_bug_found_by_hypothesis_and_shrunk(bug: Bug) -> None:
+def test_bug_found_by_hypothesis_and_shrunk(bug: Bug, tmp_path: object) -> None:
+    """What a user relies on, whatever Hypothesis version shrinks it: the shrunk schedule still
+    fails, is 1-minimal (dropping any one hold makes it pass) and replays in a fresh process."""
     m = bug.module
     way = bug.hypothesis_way
     kw = {"until_ms": m.UNTIL_MS, "check": getattr(m, "check", None),
           "detectors": "default" if way.detectors else None}
-    sched = find(schedules(m.buggy, until_ms=m.UNTIL_MS), lambda s: fails(m.buggy, s, **kw),
+    drawn = find(schedules(m.buggy, until_ms=m.UNTIL_MS), lambda s: fails(m.buggy, s, **kw),
                  settings=race_settings(max_examples=300, derandomize=True, database=None))
-    assert len(sched) <= 2
-    assert len(sched) == bug.hypothesis_plan, f"shrunk to {sched}"
+    with pytest.raises(ScheduleFailure) as exc:
+        run_schedule(m.buggy, drawn, replay_dir=str(tmp_path), name=bug.name, **kw)
+    sched = exc.value.schedule  # what the user is shown and what the replay file holds
+    assert 1 <= len(sched) <= len(drawn)
+    assert fails(m.buggy, sched, **kw), f"reported schedule {sched} does not fail"
+    for i in range(len(sched)):
+        fewer = replace(sched, plan=sched.plan[:i] + sched.plan[i + 1:])
+        assert not fails(m.buggy, fewer, **kw), f"{sched} is not minimal: {fewer} fails too"
+    p = subprocess.run([sys.executable, "-m", "emu.cli", "replay", exc.value.replay_path],
+                       cwd=str(tmp_path), capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": ROOT})
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "reproduced exactly" in p.stdout, p.stdout
 
 
 @pytest.mark.parametrize("bug", [pytest.param(b, id=b.name) for b in ZOO])

@@ -32,7 +32,6 @@ class Bug:
     what: str
     detect: Way
     manifest: Way | None = None
-    hypothesis_plan: int = 1  # perturbations in Hypothesis's shrunk failure (measured)
 
     @property
     def module(self) -> ModuleType:
