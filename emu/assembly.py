@@ -66,6 +66,7 @@ class Robot:
     fs_root: Path
     app: Any = None
     _temp: str | None = field(default=None, repr=False)
+    profile: str = "seed"  # the firmware build profile that ran (services/profiles.py)
 
     def run(self, until_ms: float | None = None) -> Robot:
         """Run (or continue) to ``until_ms`` (default: the scenario's duration)."""
@@ -129,14 +130,21 @@ def host_frame(command: Any, seq: int) -> bytes | str:
 def build_robot(scenario: Scenario | None = None, *, seed: int | None = None,
                 fixes: FirmwareFixes | None = None, strategy: Strategy | None = None,
                 monitors: Iterable[Any] = (), fs_root: str | Path | None = None,
-                battery: BatteryModel | None = None, stop_on: str = "failure") -> Robot:
-    """Build the whole emulated robot for ``scenario`` (default: the built-in one)."""
+                battery: BatteryModel | None = None, stop_on: str = "failure",
+                profile: str | None = None) -> Robot:
+    """Build the whole emulated robot for ``scenario`` (default: the built-in one).
+
+    ``profile`` names the firmware build (services/profiles.py); None takes the scenario's
+    ``profile`` key, then the default.
+    """
     from services.main import make_app
+    from services.profiles import profile_of
 
     scenario = default_scenario() if scenario is None else scenario
     if seed is not None and seed != scenario.seed:
         scenario = replace(scenario, seed=seed)
     fixes = FirmwareFixes() if fixes is None else fixes
+    prof = profile_of(profile if profile is not None else scenario.profile)
     battery = BatteryModel() if battery is None else battery
     k = Kernel(seed=scenario.seed, strategy=strategy, monitors=monitors, stop_on=stop_on)
     world = World(scenario)
@@ -175,6 +183,6 @@ def build_robot(scenario: Scenario | None = None, *, seed: int | None = None,
             shutil.copyfile(f, cfg / f.name)
     for i, entry in enumerate(scenario.timeline):
         net.inject(host_frame(entry.command, i + 1), HOST_CLIENT, at_ms=entry.t_ms)
-    app = make_app(fixes, str(fs_root))
+    app = make_app(fixes, str(fs_root), profile=prof.name)
     return Robot(k, world, bus, bmi, tof, pca, motors, net, scenario, fixes, fs_root, app,
-                 temp)
+                 temp, prof.name)

@@ -20,6 +20,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="seed of every random draw (default: the scenario's)")
     p.add_argument("--fix", action="append", default=[], metavar="NAME",
                    help="enable a firmware fix option (repeatable; 'list' lists them)")
+    p.add_argument("--profile", default=None, metavar="NAME",
+                   help="firmware build profile: seed (everything the seed architecture runs) "
+                   "or shipped (exactly what the public main.cpp starts); default: the "
+                   "scenario's 'profile' key, else seed")
     p.add_argument("--trace", metavar="PATH", help="write a trace of the run (.perfetto-trace, "
                    ".json or .vcd by extension, or the native format otherwise)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

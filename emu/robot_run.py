@@ -62,6 +62,11 @@ def run_robot(args: argparse.Namespace, out: TextIO | None = None) -> int:
     fixes = parse_fixes(args.fix)
     if args.seed is not None and args.seed < 0:
         raise CliError(f"--seed must be >= 0, not {args.seed}")
+    profile = getattr(args, "profile", None)
+    if profile is not None:
+        from services.profiles import PROFILES
+        if profile not in PROFILES:
+            raise CliError(f"unknown --profile {profile!r}; known: {', '.join(PROFILES)}")
     summary = RunSummary()
     monitors: list[Any] = [summary]
     recorder = None
@@ -69,7 +74,8 @@ def run_robot(args: argparse.Namespace, out: TextIO | None = None) -> int:
         recorder = make_recorder(args.trace)
         monitors.append(recorder)
     try:
-        robot = build_robot(scenario, seed=args.seed, fixes=fixes, monitors=monitors)
+        robot = build_robot(scenario, seed=args.seed, fixes=fixes, monitors=monitors,
+                            profile=profile)
     except ValueError as e:  # a scenario fault the bus cannot arm
         raise CliError(f"bad scenario {args.scenario or 'default'}: {e}") from e
     duration = args.duration_ms if args.duration_ms is not None else scenario.duration_ms
@@ -135,6 +141,8 @@ def print_summary(robot: Any, summary: RunSummary, duration_ms: float, wall: flo
       f"{k.now_ns / 1e6:.0f} ms virtual in {wall:.2f} s wall ({rtf:.1f}x real time)")
     fixes = [f.name for f in dataclasses.fields(robot.fixes) if getattr(robot.fixes, f.name)]
     p(f"firmware: {'faithful (no fix options)' if not fixes else 'fixes ' + ', '.join(fixes)}")
+    from services.profiles import PROFILES
+    p(f"profile: {robot.profile} ({PROFILES[robot.profile].doc})")
     p("\nBoot log (highlights):")
     shown = 0
     for t, line in zip(k.log_times, k.log, strict=True):

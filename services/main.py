@@ -74,9 +74,9 @@ from services.net.ws_codec import (
     TextCmdIgnored,
     TextCommand,
     TextSettings,
-    TextVector,
 )
 from services.odom_service import OdomService
+from services.profiles import PROFILES, FirmwareProfile, profile_of
 from services.util.task_util import STACK_KB, CreateTaskPSRAM
 from services.wifi_service import WiFiService
 
@@ -219,13 +219,15 @@ class Firmware:
         "actuator_last_use_ms", "camera", "cfg_loaded", "cfg_svc", "chime", "deb_raw",
         "deb_since_ms", "espnow_mode", "fixes", "fs", "i2c_devices", "last_low_batt_ms",
         "last_power_log_ms", "lidar", "loop_count", "motion", "net_ok", "odom", "pose",
-        "power", "recovery_clocks", "runtime_cfg", "setup_done_ms", "shell",
+        "power", "profile", "recovery_clocks", "runtime_cfg", "setup_done_ms", "shell",
         "sleep_entry_in_progress", "sleep_reported", "usb_state", "wifi", "ws",
         "__dict__", "__weakref__",
     )
 
-    def __init__(self, fixes: FirmwareFixes, fs: LittleFS) -> None:
+    def __init__(self, fixes: FirmwareFixes, fs: LittleFS,
+                 profile: FirmwareProfile = PROFILES["shipped"]) -> None:
         self.fixes = fixes
+        self.profile = profile
         self.fs = fs
         self.runtime_cfg = AppConfig()
         self.cfg_loaded = False
@@ -446,10 +448,7 @@ class Firmware:
         return False
 
     def on_ws_text(self, cmd: TextCommand) -> None:
-        """The text-command lambda (main.cpp:750-792), in async_tcp."""
-        if isinstance(cmd, TextVector):
-            self.motion.set_command_vec(cmd.longitudinal, cmd.lateral, cmd.rotational)
-            return
+        """The text-command lambda (main.cpp:750-792), in async_tcp (vectors go to on_vector)."""
         if self.sleep_entry_in_progress.get():
             return
         if isinstance(cmd, TextCalibrate):
@@ -651,14 +650,18 @@ def current_firmware() -> Firmware | None:
     return current_kernel().locals.get("firmware")
 
 
-def make_app(fixes: FirmwareFixes = FAITHFUL,
-             fs_root: str | None = None) -> Callable[[], None]:
-    """The app_main of the firmware: loopTask running setup() then loop()."""
+def make_app(fixes: FirmwareFixes = FAITHFUL, fs_root: str | None = None,
+             profile: str | None = None) -> Callable[[], None]:
+    """The app_main of the firmware: loopTask running setup() then loop().
+
+    ``profile`` names the build (services/profiles.py: seed or shipped; None: the default).
+    """
+    prof = profile_of(profile)
     fs = make_fs(fs_root)
     box: list[Firmware | None] = [None]
 
     def setup() -> None:
-        fw = Firmware(fixes, fs)
+        fw = Firmware(fixes, fs, prof)
         box[0] = fw
         current_kernel().locals["firmware"] = fw
         app.firmware = fw  # type: ignore[attr-defined]
@@ -672,6 +675,7 @@ def make_app(fixes: FirmwareFixes = FAITHFUL,
     app = arduino_main(setup, loop)
     app.firmware = None  # type: ignore[attr-defined]
     app.fixes = fixes  # type: ignore[attr-defined]
+    app.profile = prof.name  # type: ignore[attr-defined]
     return app
 
 

@@ -259,6 +259,7 @@ class Scenario:
     timeline: tuple[TimelineEntry, ...] = ()
     faults: tuple[FaultSpec, ...] = ()
     source: str = ""
+    profile: str | None = None  # firmware build profile (services/profiles.py); None: default
 
     @property
     def duration_ns(self) -> int:
@@ -302,6 +303,7 @@ def _b(name: str, default: bool) -> Field:
 
 TOP_FIELDS = (
     Field("name", "str", None), _i("seed", 1, ge=0), _f("duration_ms", 15000.0, gt=0),
+    Field("profile", "str", None, choices=("seed", "shipped")),
 )
 TOP_TABLES = ("arena", "robot", "drive", "physics", "tof", "camera")
 TOP_ARRAYS = ("obstacles", "tags", "timeline", "faults")
@@ -504,6 +506,7 @@ def parse_scenario(text: str, name: str = "scenario", source: str | None = None)
         timeline=_timeline(r, raw.get("timeline", []), top["duration_ms"]),
         faults=_faults(r, raw.get("faults", []), top["duration_ms"]),
         source=source,
+        profile=top["profile"],
     )
     return scenario
 
