@@ -25,7 +25,7 @@ from emu.detectors.base import (
     port_site,
     rank,
 )
-from emu.detectors.locks import Lockdep, PriorityInversion, WaitForDeadlock
+from emu.detectors.locks import Lockdep, PriorityInversion, WaitForDeadlock, lockdep_set_class
 from emu.detectors.races import HappensBefore, Lockset
 from emu.detectors.timing import Deadlines, InterruptWatchdog, TaskWatchdog
 
@@ -33,14 +33,14 @@ __all__ = [
     "DETECTORS", "KERNEL_KINDS", "SEVERITIES", "Accept", "Deadlines", "Detector", "DetectorSet",
     "HappensBefore", "InterruptWatchdog", "Lockdep", "Lockset", "PriorityInversion",
     "TaskWatchdog", "WaitForDeadlock", "accepted", "default_detectors", "from_config",
-    "port_site", "rank",
+    "lockdep_set_class", "port_site", "rank",
 ]
 
 #: The standard detectors by switch name, in dispatch order: (class, what it finds).
 DETECTORS: dict[str, tuple[type[Detector], str]] = {
     "race": (HappensBefore, "data races by happens-before (vector clocks, FastTrack epochs)"),
     "lockset": (Lockset, "Eraser lockset violations (warnings)"),
-    "lockdep": (Lockdep, "lock-order cycles and same-class nesting, keyed by creation site"),
+    "lockdep": (Lockdep, "lock-order cycles between lock instances; nesting in a named class"),
     "deadlock": (WaitForDeadlock, "wait-for cycles among tasks blocked for ever on mutexes"),
     "priority_inversion": (PriorityInversion, "a high task kept waiting by a lower unrelated one"),
     "task_wdt": (TaskWatchdog, "core 0's idle task starved for 5 s"),

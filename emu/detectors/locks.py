@@ -6,72 +6,143 @@ from typing import Any
 
 from emu.detectors.base import Detector, port_site
 
-__all__ = ["Lockdep", "PriorityInversion", "WaitForDeadlock"]
+__all__ = ["Lockdep", "PriorityInversion", "WaitForDeadlock", "lock_class", "lockdep_set_class"]
 
 _MUTEX_KINDS = ("mutex", "recursive_mutex")
 _LOCKLIKE_KINDS = ("mutex", "recursive_mutex", "binary")
+_CLASSABLE_KINDS = ("mutex", "recursive_mutex", "portmux")
 
 
 def _is_mutex(obj: Any) -> bool:
     return getattr(obj, "kind", None) in _MUTEX_KINDS
 
 
-def _lock_class(obj: Any) -> str:
-    """A lock's class for lockdep: its kind and where it was created."""
-    return f"{obj.kind}@{obj.site}"
+def lockdep_set_class(lock: Any, name: str) -> Any:
+    """Put ``lock`` in the lock class ``name`` (Linux's ``lockdep_set_class``); returns the lock.
+
+    Lockdep tracks each lock instance on its own unless it is given a class: every lock given
+    one class name counts as one lock in the order graph, and holding one of them while taking
+    another is reported as recursive locking. Name the class right after creating the lock.
+    """
+    kind = getattr(lock, "kind", None)
+    if kind not in _CLASSABLE_KINDS:
+        raise TypeError(f"lockdep_set_class: {lock!r} is not a mutex, recursive mutex or "
+                        f"portMUX (lockdep tracks only those)")
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"lockdep_set_class: the class name must be a non-empty string, "
+                         f"not {name!r}")
+    lock.lock_class = name
+    return lock
+
+
+def lock_class(obj: Any) -> str:
+    """A lock's class: the name given with :func:`lockdep_set_class`, else kind@creation-site."""
+    return getattr(obj, "lock_class", None) or f"{obj.kind}@{obj.site}"
+
+
+class _Node:
+    """A node of the lock-order graph: one lock instance, or every lock of a named class."""
+
+    __slots__ = ("cls", "named")
+
+    def __init__(self, cls: str, named: bool) -> None:
+        self.cls = cls
+        self.named = named
 
 
 class Lockdep(Detector):
-    """Lock-order cycles between lock classes (mutexes and portMUXes keyed by creation site).
+    """Lock-order cycles between lock instances (mutexes and portMUXes), as TSan's detector.
 
     Each acquisition (or blocked attempt) of lock B while holding A adds the edge A -> B; an edge
     closing a cycle is reported as "lock_order" with the acquisition sites of every edge, so an
-    AB/BA inversion is found in a run where it did not deadlock. Taking a second lock of the same
-    class while holding one (two instances created at one site) is "lock_recursion".
+    AB/BA inversion is found in a run where it did not deadlock. Locks are nodes one instance
+    each, so several locks created at one site (a wrapper class's constructor) may nest in a
+    consistent order; their class (kind@creation-site) is a summary in the report. Locks named
+    into one class with :func:`lockdep_set_class` are one node (Linux lockdep's semantics), and
+    holding one while taking another is "lock_recursion", as is blocking on a non-recursive
+    mutex the task already holds.
     """
 
     name = "lockdep"
     kinds = ("lock_order", "lock_recursion")
 
     def reset(self) -> None:
-        self.edges: dict[str, dict[str, tuple[str, str]]] = {}  # A -> B -> (task, site)
-        self.reported: set[frozenset[str]] = set()
+        self.nodes: dict[Any, _Node] = {}  # lock instance, or class name -> node
+        self.labels: dict[Any, str] = {}  # lock instance -> how reports name it
+        self.n_named: dict[str, int] = {}  # describe() text -> instances seen with it
+        # A -> B -> (task, site, A's instance label, B's instance label) of the first A-then-B
+        self.edges: dict[_Node, dict[_Node, tuple[str, str, str, str]]] = {}
+        self.reported: set[Any] = set()
+
+    def _node(self, obj: Any) -> _Node:
+        name = getattr(obj, "lock_class", None)
+        key = obj if name is None else name
+        n = self.nodes.get(key)
+        if n is None:
+            n = self.nodes[key] = _Node(name or f"{obj.kind}@{obj.site}", name is not None)
+        return n
+
+    def _label(self, obj: Any) -> str:
+        """``obj.describe()``, with ``#n`` for the n-th instance lockdep saw with that text."""
+        lab = self.labels.get(obj)
+        if lab is None:
+            text = obj.describe()
+            n = self.n_named[text] = self.n_named.get(text, 0) + 1
+            lab = text if n == 1 else f"{text} #{n}"
+            name = getattr(obj, "lock_class", None)
+            if name is not None:
+                lab += f" (class '{name}')"
+            self.labels[obj] = lab
+        return lab
 
     def _acquire(self, actor: Any, obj: Any, held: list[Any]) -> None:
         if not held:
             return
-        b = _lock_class(obj)
+        b = self._node(obj)
         site = None
         for h in held:
             if h is obj:
-                continue
-            a = _lock_class(h)
-            if a == b:
-                key = frozenset((a,))
-                if key not in self.reported:
-                    self.reported.add(key)
+                if obj.kind == "mutex":
                     site = site or port_site(2)
-                    self.emit("lock_recursion", f"task '{actor.name}' takes a second lock of "
-                              f"class {b} at {site} while holding {h.describe()} of the same "
-                              f"class (possible recursive locking)", severity="error",
-                              tasks=(actor.name,), sites=(site,), lock_class=b)
+                    self._recursion(actor, obj, h, site, same=True)
                 continue
-            out = self.edges.setdefault(a, {})
-            if b in out:
+            a = self._node(h)
+            if a is b:
+                site = site or port_site(2)
+                self._recursion(actor, obj, h, site, same=False)
+                continue
+            out = self.edges.get(a)
+            if out is None:
+                out = self.edges[a] = {}
+            elif b in out:
                 continue
             site = site or port_site(2)
-            out[b] = (actor.name, site)
+            out[b] = (actor.name, site, self._label(h), self._label(obj))
             path = self._path(b, a)
             if path is not None:
                 self._cycle([a, *path])
 
-    def _path(self, src: str, dst: str) -> list[str] | None:
-        """A path of classes src ... dst in the order graph (without src's edge back), or None."""
+    def _recursion(self, actor: Any, obj: Any, h: Any, site: str, same: bool) -> None:
+        key = ("instance", obj) if same else ("class", self._node(obj))
+        if key in self.reported:
+            return
+        self.reported.add(key)
+        if same:
+            what = (f"task '{actor.name}' takes {self._label(obj)} at {site} while holding it "
+                    f"(recursive locking of a non-recursive mutex: it never returns)")
+        else:
+            what = (f"task '{actor.name}' takes {self._label(obj)} at {site} while holding "
+                    f"{self._label(h)} of the same class (possible recursive locking)")
+        self.emit("lock_recursion", what, severity="error", tasks=(actor.name,), sites=(site,),
+                  lock_class=lock_class(obj))
+
+    def _path(self, src: _Node, dst: _Node) -> list[_Node] | None:
+        """A path of nodes src ... dst in the order graph (without dst's edge to src), or None."""
         stack = [(src, [src])]
         seen = {src}
         while stack:
             node, path = stack.pop()
-            if node == dst:
+            if node is dst:
                 return path
             for nxt in self.edges.get(node, ()):
                 if nxt not in seen:
@@ -79,23 +150,30 @@ class Lockdep(Detector):
                     stack.append((nxt, path + [nxt]))
         return None
 
-    def _cycle(self, cycle: list[str]) -> None:
+    def _cycle(self, cycle: list[_Node]) -> None:
         # cycle = [a, b, ..., a]: edges cycle[i] -> cycle[i+1]
-        key = frozenset(cycle)
+        edges = [(x, y, self.edges[x][y]) for x, y in zip(cycle, cycle[1:], strict=False)]
+        # one report per bug: the same classes taken at the same sites, whichever instances
+        key = frozenset((x.cls, y.cls, e[1]) for x, y, e in edges)
         if key in self.reported:
             return
         self.reported.add(key)
         steps = []
         tasks = []
         sites = []
-        for x, y in zip(cycle, cycle[1:], strict=False):
-            task, site = self.edges[x][y]
-            steps.append(f"'{task}' takes {y} at {site} while holding {x}")
+        locks = []
+        for _x, _y, (task, site, held, taken) in edges:
+            steps.append(f"'{task}' takes {taken} at {site} while holding {held}")
             tasks.append(task)
             sites.append(site)
-        self.emit("lock_order", "lock order inversion (possible deadlock): " + "; ".join(steps),
-                  severity="error", tasks=tuple(dict.fromkeys(tasks)), sites=tuple(sites),
-                  cycle=cycle)
+            locks.append(held)
+        classes = [x.cls for x in cycle[:-1]]
+        shared = {c: classes.count(c) for c in classes if classes.count(c) > 1}
+        note = "".join(f"; {n} of these locks are instances of one class, {c}"
+                       for c, n in shared.items())
+        self.emit("lock_order", "lock order inversion (possible deadlock): " + "; ".join(steps)
+                  + note, severity="error", tasks=tuple(dict.fromkeys(tasks)),
+                  sites=tuple(sites), cycle=locks, classes=classes)
 
     def sync(self, t_ns: int, actor: Any, obj: Any, release: bool) -> None:
         if release or actor is None or not _is_mutex(obj) or actor.is_isr:

@@ -6,7 +6,13 @@ from typing import Any
 
 import pytest
 
-from emu.detectors import Accept, DetectorSet, HappensBefore, default_detectors
+from emu.detectors import (
+    Accept,
+    DetectorSet,
+    HappensBefore,
+    default_detectors,
+    lockdep_set_class,
+)
 from emu.explore import explore
 from emu.freertos import (
     cpu_us,
@@ -212,7 +218,7 @@ def test_contended_spinlock_grant_is_an_edge() -> None:
 
 def test_same_lock_class_twice() -> None:
     def app_main() -> None:
-        locks = [xSemaphoreCreateMutex() for _ in range(2)]  # one creation site: one class
+        locks = [lockdep_set_class(xSemaphoreCreateMutex(), "pair") for _ in range(2)]
         xSemaphoreTake(locks[0], portMAX_DELAY)
         xSemaphoreTake(locks[1], portMAX_DELAY)
         _park()
