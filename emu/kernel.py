@@ -580,6 +580,13 @@ class Kernel:
 
     def set_priority(self, task: Task, prio: int) -> None:
         """Change the effective priority, moving the task and applying preemption."""
+        self._set_prio(task, prio)
+        self._maybe_yield()
+
+    def _set_prio(self, task: Task, prio: int) -> None:
+        """Change the effective priority and request what preemption it causes, without yielding
+        the caller: inside an API call the yield waits for the call's end, as in FreeRTOS (one
+        critical section; the caller's own core only gets ``yield_pending``)."""
         if task.prio == prio:
             return
         st = task.state
@@ -597,7 +604,6 @@ class Kernel:
             if self._best_ready_prio(core.id) > prio:
                 self._yield_core(core)
             self._check_rr(core)
-        self._maybe_yield()
 
     def _best_ready_prio(self, cid: int) -> int:
         """Highest priority of a ready task core ``cid`` may run (-1: only idle)."""

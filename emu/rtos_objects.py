@@ -99,7 +99,7 @@ class Semaphore(KObject):
         if self.is_mutex and h is not None and len(h.held) == 1:
             need = max([w.prio for w in self.takers.tasks] + [h.base_prio])
             if need != h.prio:
-                self.k.set_priority(h, need)
+                self.k._set_prio(h, need)
 
     def _holder_deleted(self, t: Task) -> None:
         """The holder was deleted while holding: the mutex stays taken (as in FreeRTOS)."""
@@ -143,7 +143,7 @@ class Semaphore(KObject):
                           f"(deadlock: FreeRTOS mutexes are not recursive)")
             k._check_may_block("xSemaphoreTake")
             if self.is_mutex and self.holder is not None and self.holder.prio < me.prio:
-                k.set_priority(self.holder, me.prio)  # priority inheritance, holder only
+                k._set_prio(self.holder, me.prio)  # priority inheritance, holder only
             self.takers.add(me)
             k.block("take", self, left, True)
             if not forever:
@@ -170,13 +170,12 @@ class Semaphore(KObject):
                 k._misuse(f"xSemaphoreGive on {self.describe()} from an ISR (mutexes are not "
                           f"ISR-safe)")
             me = k._cur  # k.actor outside an ISR
-            if self.holder is not me:
-                who = self.holder.name if self.holder is not None else "nobody"
-                k._misuse(f"task '{me.name if me else '?'}' gives {self.describe()} held by "
-                          f"{who}")
             if recursive != self._is_recursive:
                 k._misuse(f"{'xSemaphoreGiveRecursive' if recursive else 'xSemaphoreGive'} "
                           f"on {self.describe()}")
+            if self.holder is not me and not self._unheld_give(me, recursive):
+                return False
+        if self.is_mutex and me is not None and self.holder is me:
             self.recursion -= 1
             if self.recursion > 0:
                 if self.k._mon:
@@ -185,7 +184,9 @@ class Semaphore(KObject):
             self.holder = None
             me.held.remove(self)
             if me.prio != me.base_prio and not me.held:
-                k.set_priority(me, me.base_prio)  # disinherit when it holds no mutex
+                # disinherit when it holds no mutex; the yield it asks for waits for the end
+                # of the give (FreeRTOS: one critical section, the waiter is woken first)
+                k._set_prio(me, me.base_prio)
         elif self.count >= self.max_count:
             if self.k._mon:
                 self.k._api_event("give", self, False, self.count)
@@ -202,6 +203,25 @@ class Semaphore(KObject):
             me = k._cur
             if me is not None and me.core is not None and k.cores[me.core].yield_pending:
                 k._maybe_yield()  # (it returns at once unless a yield is pending)
+        return True
+
+    def _unheld_give(self, me: Task | None, recursive: bool) -> bool:
+        """A give by a task that is not the holder, as FreeRTOS treats it: True to go on as a
+        plain give (nobody holds it), False to return pdFAIL; a panic where ESP-IDF asserts."""
+        k = self.k
+        who = f"task '{me.name}'" if me is not None else "?"
+        if recursive:  # xQueueGiveMutexRecursive checks the holder and fails, no assert
+            k.report("misuse", f"{who} gives {self.describe()} held by "
+                     f"{self.holder.name if self.holder else 'nobody'}: xSemaphoreGiveRecursive "
+                     f"returns pdFAIL", severity="warning")
+            if k._mon:
+                k._api_event("give", self, False, self.count)
+            return False
+        if self.holder is not None:  # xTaskPriorityDisinherit: configASSERT(pxTCB == current)
+            k._misuse(f"{who} gives {self.describe()} held by {self.holder.name}")
+        if self.count >= self.max_count:  # nobody holds it: the queue is full, pdFALSE
+            k.report("misuse", f"{who} gives {self.describe()} held by nobody: xSemaphoreGive "
+                     f"returns pdFALSE", severity="warning")
         return True
 
     def delete(self) -> None:
@@ -340,6 +360,8 @@ class Queue(KObject):
             w = self.receivers.pop()  # a peek leaves the item: let the next receiver try
             if w is not None:
                 k.wake(w, True, self)
+                if not from_isr:
+                    k._maybe_yield()
             return True, copy_item(item, 0, "xQueuePeek", k)
         item = self.items.pop(0)
         if self.k._mon:
@@ -387,6 +409,15 @@ class EventGroup(KObject):
             k.sched_point()
         if self.deleted:
             self._alive("xEventGroupSetBits")
+        result = self._set_bits(bits)
+        if not from_isr:
+            k._maybe_yield()
+        return result
+
+    def _set_bits(self, bits: int) -> int:
+        """Set ``bits`` and wake the waiters they satisfy, without yielding (the caller's API
+        yields at its end, as xTaskResumeAll does in FreeRTOS)."""
+        k = self.k
         self.bits |= bits & self.BITS
         if self.k._mon:
             self.k._api_event("evt_set", self, True, self.bits, sync=True)
@@ -405,10 +436,7 @@ class EventGroup(KObject):
         for t, value in woken:
             k.wake(t, ("bits", value), self)
         self.bits &= ~clear
-        result = self.bits
-        if not from_isr:
-            k._maybe_yield()
-        return result
+        return self.bits
 
     def clear(self, bits: int) -> int:
         self.k.sched_point()
@@ -446,15 +474,36 @@ class EventGroup(KObject):
         return self.bits
 
     def sync(self, set_bits: int, want: int, ticks: int) -> int:
-        """xEventGroupSync: set ``set_bits`` then wait for all of ``want``, clearing them."""
+        """xEventGroupSync: set ``set_bits`` then wait for all of ``want``, clearing them.
+
+        One scheduling point, then (FreeRTOS: with the scheduler suspended) read the bits, set,
+        test and either return or join the waiters; a yield the set asked for comes after."""
+        k = self.k
+        k.sched_point()
         if self.deleted:
             self._alive("xEventGroupSync")
         original = self.bits
-        self.set(set_bits)
+        self._set_bits(set_bits)
         if ((original | set_bits) & want) == want:
+            value = original | set_bits
             self.bits &= ~want
-            return original | set_bits
-        return self.wait(want, True, True, ticks)
+            if k._mon:  # the last to arrive acquires what the others released before it
+                k._api_event("evt_wait", self, True, value, sync=False)
+            k._maybe_yield()
+            return value
+        if ticks == 0:
+            if k._mon:
+                k._api_event("evt_wait", self, False, self.bits)
+            k._maybe_yield()
+            return self.bits
+        me = k._check_may_block("xEventGroupSync")
+        self.waiters.append((me, want, True, True))
+        got = k.block("event", self, ticks)
+        if got:
+            if k._mon:
+                k._api_event("evt_wait", self, True, got[1], sync=False)
+            return got[1]
+        return self.bits
 
     def delete(self) -> None:
         if self.deleted:
@@ -463,6 +512,7 @@ class EventGroup(KObject):
             self.k.wake(t, ("bits", 0), self)  # FreeRTOS unblocks waiters with 0
         self.waiters = []
         self.deleted = True
+        self.k._maybe_yield()  # xTaskResumeAll: a woken higher-priority task runs first
 
 
 class PortMux:

@@ -4,6 +4,9 @@ import pytest
 
 from emu import Kernel
 from emu.freertos import (
+    pdFAIL,
+    pdFALSE,
+    pdTRUE,
     portENTER_CRITICAL,
     portMAX_DELAY,
     portMUX_INITIALIZER_UNLOCKED,
@@ -15,9 +18,12 @@ from emu.freertos import (
     xQueueOverwrite,
     xSemaphoreCreateBinary,
     xSemaphoreCreateMutex,
+    xSemaphoreCreateRecursiveMutex,
     xSemaphoreGive,
     xSemaphoreGiveFromISR,
+    xSemaphoreGiveRecursive,
     xSemaphoreTake,
+    xSemaphoreTakeRecursive,
     xTaskCreatePinnedToCore,
 )
 from emu.kernel import current_kernel
@@ -96,10 +102,60 @@ def test_blocking_in_isr():
     assert "ISR" in f.message
 
 
-def test_giving_a_mutex_not_held():
-    def body():
-        xSemaphoreGive(xSemaphoreCreateMutex())
-    assert "gives mutex" in misuse(body) and "held by nobody" in misuse(body)
+def test_giving_a_mutex_nobody_holds_returns_pdfalse_and_runs_on():
+    """xQueueGenericSend finds the mutex's queue full: errQUEUE_FULL, no assert."""
+    out = []
+
+    def app_main():
+        m = xSemaphoreCreateMutex()
+        out.append(xSemaphoreGive(m))
+        out.append(xSemaphoreTake(m, 0))  # still available: the failed give changed nothing
+        out.append(xSemaphoreGive(m))
+        vTaskDelete(None)
+
+    k = run(app_main)
+    assert out == [pdFALSE, pdTRUE, pdTRUE]
+    (f,) = k.findings
+    assert f.kind == "misuse" and f.severity == "warning" and "held by nobody" in f.message
+
+
+def test_giving_a_recursive_mutex_one_does_not_hold_returns_pdfail():
+    """xQueueGiveMutexRecursive checks the holder and returns pdFAIL (no assert)."""
+    out = []
+
+    def app_main():
+        m = xSemaphoreCreateRecursiveMutex()
+        out.append(xSemaphoreGiveRecursive(m))  # nobody holds it
+
+        def other(_):
+            out.append(xSemaphoreGiveRecursive(m))  # main holds it
+            vTaskDelete(None)
+        xSemaphoreTakeRecursive(m, 0)
+        xTaskCreatePinnedToCore(other, "other", 2048, None, 5, None, 0)
+        out.append(xSemaphoreGiveRecursive(m))
+        vTaskDelete(None)
+
+    k = run(app_main)
+    assert out == [pdFAIL, pdFAIL, pdTRUE]
+    assert [f.severity for f in k.findings] == ["warning", "warning"]
+    assert "held by main" in k.findings[1].message
+
+
+def test_giving_a_mutex_another_task_holds_panics():
+    """ESP-IDF's xTaskPriorityDisinherit asserts the holder is the caller."""
+    def app_main():
+        m = xSemaphoreCreateMutex()
+
+        def other(_):
+            xSemaphoreGive(m)
+            vTaskDelete(None)
+        xSemaphoreTake(m, 0)
+        xTaskCreatePinnedToCore(other, "other", 2048, None, 5, None, 0)
+        vTaskDelay(5)
+        vTaskDelete(None)
+
+    f = only_failure(run(app_main))
+    assert f.kind == "misuse" and f.task == "other" and "held by main" in f.message
 
 
 def test_mutex_from_isr():
@@ -192,10 +248,10 @@ def test_misuse_error_can_be_caught_by_port_code():
     def app_main():
         from emu.errors import FreeRTOSError
         try:
-            xSemaphoreGive(xSemaphoreCreateMutex())
+            xSemaphoreGive(xSemaphoreCreateRecursiveMutex())
         except FreeRTOSError as e:
             out.append(str(e))
         vTaskDelete(None)
 
     k = run(app_main)
-    assert not k.findings and "held by nobody" in out[0]
+    assert not k.findings and "xSemaphoreGive on recursive_mutex" in out[0]
