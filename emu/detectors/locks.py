@@ -67,7 +67,8 @@ class Lockdep(Detector):
     kinds = ("lock_order", "lock_recursion")
 
     def reset(self) -> None:
-        self.nodes: dict[Any, _Node] = {}  # lock instance, or class name -> node
+        self.node_of: dict[Any, _Node] = {}  # lock instance -> its node
+        self.classes: dict[str, _Node] = {}  # named class -> its node
         self.labels: dict[Any, str] = {}  # lock instance -> how reports name it
         self.n_named: dict[str, int] = {}  # describe() text -> instances seen with it
         # A -> B -> (task, site, A's instance label, B's instance label) of the first A-then-B
@@ -75,11 +76,17 @@ class Lockdep(Detector):
         self.reported: set[Any] = set()
 
     def _node(self, obj: Any) -> _Node:
-        name = getattr(obj, "lock_class", None)
-        key = obj if name is None else name
-        n = self.nodes.get(key)
+        """``obj``'s node: its own, or its named class's (fixed when lockdep first sees it)."""
+        n = self.node_of.get(obj)
         if n is None:
-            n = self.nodes[key] = _Node(name or f"{obj.kind}@{obj.site}", name is not None)
+            name = getattr(obj, "lock_class", None)
+            if name is None:
+                n = _Node(f"{obj.kind}@{obj.site}", False)
+            else:
+                n = self.classes.get(name)
+                if n is None:
+                    n = self.classes[name] = _Node(name, True)
+            self.node_of[obj] = n
         return n
 
     def _label(self, obj: Any) -> str:
