@@ -43,11 +43,10 @@ def lock_class(obj: Any) -> str:
 class _Node:
     """A node of the lock-order graph: one lock instance, or every lock of a named class."""
 
-    __slots__ = ("cls", "named")
+    __slots__ = ("cls",)
 
-    def __init__(self, cls: str, named: bool) -> None:
+    def __init__(self, cls: str) -> None:
         self.cls = cls
-        self.named = named
 
 
 class Lockdep(Detector):
@@ -81,11 +80,11 @@ class Lockdep(Detector):
         if n is None:
             name = getattr(obj, "lock_class", None)
             if name is None:
-                n = _Node(f"{obj.kind}@{obj.site}", False)
+                n = _Node(f"{obj.kind}@{obj.site}")
             else:
                 n = self.classes.get(name)
                 if n is None:
-                    n = self.classes[name] = _Node(name, True)
+                    n = self.classes[name] = _Node(name)
             self.node_of[obj] = n
         return n
 
@@ -136,7 +135,7 @@ class Lockdep(Detector):
         self.reported.add(key)
         if same:
             what = (f"task '{actor.name}' takes {self._label(obj)} at {site} while holding it "
-                    f"(recursive locking of a non-recursive mutex: it never returns)")
+                    f"(recursive locking of a non-recursive mutex)")
         else:
             what = (f"task '{actor.name}' takes {self._label(obj)} at {site} while holding "
                     f"{self._label(h)} of the same class (possible recursive locking)")
