@@ -94,7 +94,8 @@ def register(subparsers: Any) -> None:
     r.add_argument("--format", choices=("text", "json"), default="text")
     r.add_argument("--png", metavar="DIR", help="write timeline/jitter/lock-wait PNGs here")
     r.add_argument("--window", metavar="START:END",
-                   help="ms range for the timeline plot and a windowed CPU load")
+                   help="ms range for the timeline plot and a windowed CPU load (default "
+                        "plot: the busiest 20 ms after boot, named in the plot's title)")
     r.add_argument("--period", action="append", metavar="TASK=MS",
                    help="expected period of a task (deadline and late-activation check)")
     r.add_argument("--tolerance-ms", default="0", help="slack for late activations (ms)")

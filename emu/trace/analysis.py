@@ -22,6 +22,8 @@ Definitions (all times exact virtual ns):
   outermost enter to the matching exit on that core.
 - **interrupts off**: per core, from the outermost ``portENTER_CRITICAL`` call (its spin
   included) to the exit that ends the nesting.
+- **plot window** (``plot_window``): the stretch the timeline plot shows, ``span`` if given,
+  else the busiest 20 ms after boot (:mod:`emu.trace.window` gives the rule).
 
 Percentiles are nearest-rank (:mod:`emu.trace.stats`).
 """
@@ -36,6 +38,7 @@ from emu.trace import format as F
 from emu.trace.reader import Trace
 from emu.trace.states import BLOCKED, DELETED, NEW, READY, RUNNING, SUSPENDED, LoadBins, Sched
 from emu.trace.stats import dist
+from emu.trace.window import Activity, choose, given
 
 DELAY_REASONS = frozenset(("delay", "delay_until"))
 _MUTEX = frozenset(("mutex", "recursive_mutex"))
@@ -182,7 +185,8 @@ class Analyzer(Sched):
     """One pass over a trace computing every metric; :meth:`run` returns the :class:`Analysis`.
 
     ``periods``: expected period in ns per task label; ``tolerance_ns``: slack for late
-    activations; ``window_ns``: CPU-load window; ``span``: (start, end) ns for a windowed load.
+    activations; ``window_ns``: CPU-load window; ``span``: (start, end) ns for a windowed load
+    (and the timeline plot's window).
     """
 
     def __init__(self, trace: Trace, *, periods: dict[str, int] | None = None,
@@ -217,6 +221,8 @@ class Analyzer(Sched):
         self.span_busy: dict[int, int] = {}
         self.core_since: dict[int, int] = {}
         self.loads = LoadBins(window_ns, self._window)
+        self.activity = Activity()
+        self.last_create: int | None = None
         self.t0: int | None = None
         self.now = 0
         self.n_events = 0
@@ -287,6 +293,8 @@ class Analyzer(Sched):
             self.core_since[core] = -1
         elif busy and since < 0:
             self.core_since[core] = t
+        if busy:
+            self.activity.run(t)
         self.core_busy.setdefault(core, 0)
         self.loads.set(t, core, busy)
 
@@ -431,6 +439,7 @@ class Analyzer(Sched):
                                    "longest": None, "by_addr": {}, "ahead": []}
         dur = int(f.get("dur_ns", 0))
         start = int(f.get("start_ns", t))
+        self.activity.transaction(start)
         ahead = [se for se in b["ahead"] if se[1] > t]  # transactions not over yet
         ahead.append((start, start + dur))
         b["ahead"] = ahead
@@ -489,6 +498,8 @@ class Analyzer(Sched):
                 self.crit_depth.clear()
                 self.isr_depth.clear()
                 feed(ev)
+            elif code == F.CREATE:
+                self.last_create = t
             else:
                 h = handlers.get(code)
                 if h is not None:
@@ -543,6 +554,8 @@ class Analyzer(Sched):
             "counters": [{"name": n, "samples": c[0], "min": c[1], "max": c[2], "last": c[3]}
                          for n, c in self.counters.items()],
             "findings": self.findings,
+            "plot_window": given(*self.span) if self.span is not None else
+            choose(self.activity, t0, end, self.last_create),
         }
         if self.span is not None:
             a, b = self.span

@@ -1,8 +1,9 @@
 """The timing report: a text table for the terminal, JSON for programs, PNG plots.
 
 Plots (matplotlib, Agg backend): ``timeline.png`` (per core the running task, per task its
-state, per bus its transactions, for a window of the run), ``jitter.png`` (a histogram per
-task with periods) and ``lock_waits.png`` (a histogram per contended lock).
+state, per bus its transactions, for a window of the run: the one asked for, else the one
+:mod:`emu.trace.window` picks, named with the reason in the title), ``jitter.png`` (a histogram
+per task with periods) and ``lock_waits.png`` (a histogram per contended lock).
 """
 
 from __future__ import annotations
@@ -12,11 +13,12 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from emu.trace import format as F
-from emu.trace.analysis import Analysis
+from emu.trace import window as W
+from emu.trace.analysis import Analysis, analyze
 from emu.trace.reader import Trace
 from emu.trace.states import BLOCKED, READY, RUNNING, Sched
 
-DEFAULT_TIMELINE_NS = 20_000_000
+DEFAULT_TIMELINE_NS = W.WIDTH_NS
 _UNITS = ((1_000_000_000, "s"), (1_000_000, "ms"), (1_000, "µs"), (1, "ns"))
 
 
@@ -171,6 +173,9 @@ def text_report(analysis: Analysis) -> str:
         w = d["window"]
         loads = ", ".join(f"core {c['core']} {_pct(c['load_pct'])}" for c in w["cores"])
         out += ["", f"Window {fmt_ns(w['start_ns'])} .. {fmt_ns(w['end_ns'])}: {loads}"]
+    pw = d.get("plot_window")
+    if pw:
+        out += ["", f"Timeline plot: {W.title(pw)}"]
     return "\n".join(out) + "\n"
 
 
@@ -193,15 +198,18 @@ class _Collect(Sched):
         self.c_since: dict[int, tuple[int, int]] = {}
         self.t_since: dict[int, tuple[int, int]] = {}
 
-    def _add(self, out: list[tuple[int, int, int]], a: int, b: int, v: int) -> None:
+    def _add(self, out: list[tuple[int, int, int]], a: int, b: int, v: int,
+             tick: bool = False) -> None:
+        """Keep the span [a, b) clipped to the window; ``tick``: keep it even if it lasted
+        no time (a run: Python code takes no virtual time)."""
         a, b = max(a, self.lo), min(b, self.hi)
-        if b > a or (b == a and v == RUNNING and self.lo <= a < self.hi):
+        if b > a or (b == a and tick and self.lo <= a < self.hi):
             out.append((a, b, v))
 
     def core_changed(self, t: int, core: int, old: int, new: int) -> None:
         prev = self.c_since.pop(core, None)
         if prev is not None:
-            self._add(self.cores.setdefault(core, []), prev[0], t, prev[1])
+            self._add(self.cores.setdefault(core, []), prev[0], t, prev[1], True)
         self.cores.setdefault(core, [])
         if new >= 0 and not self.idle[new]:
             self.c_since[core] = (t, new)
@@ -212,7 +220,8 @@ class _Collect(Sched):
             return
         prev = self.t_since.pop(task, None)
         if prev is not None:
-            self._add(self.tasks.setdefault(task, []), prev[0], t, prev[1])
+            self._add(self.tasks.setdefault(task, []), prev[0], t, prev[1],
+                      prev[1] == RUNNING)
         self.tasks.setdefault(task, [])
         if new in (RUNNING, READY, BLOCKED):
             self.t_since[task] = (t, new)
@@ -231,9 +240,9 @@ class _Collect(Sched):
                               start + dur, 0)
         end = min(self.hi, max(self.trace.end_ns, self.lo))
         for core, (a, v) in self.c_since.items():
-            self._add(self.cores[core], a, end, v)
+            self._add(self.cores[core], a, end, v, True)
         for task, (a, v) in self.t_since.items():
-            self._add(self.tasks[task], a, end, v)
+            self._add(self.tasks[task], a, end, v, v == RUNNING)
         return self
 
 
@@ -250,11 +259,25 @@ def _save(fig: Any, path: str) -> str:
     return path
 
 
-def plot_timeline(trace: Trace, path: str, window: tuple[int, int] | None = None) -> str:
+def plot_window(trace: Trace, window: tuple[int, int] | dict[str, Any] | None
+                ) -> dict[str, Any]:
+    """The plot window as :func:`emu.trace.window.choose` gives it: ``window`` (start, end) ns
+    as given, a chosen one as is, or (None) the one the analysis of ``trace`` picks."""
+    if window is None:
+        return analyze(trace).data["plot_window"]
+    if isinstance(window, dict):
+        return window
+    return W.given(*window)
+
+
+def plot_timeline(trace: Trace, path: str,
+                  window: tuple[int, int] | dict[str, Any] | None = None) -> str:
     """Per core the running task, per task its state and per bus its transactions, over
-    ``window`` (ns)."""
+    ``window``: (start, end) ns, an analysis' ``plot_window``, or None for the one
+    :mod:`emu.trace.window` picks (the title names the window and why)."""
     plt = _plt()
-    lo, hi = window or (0, min(trace.end_ns, DEFAULT_TIMELINE_NS) or DEFAULT_TIMELINE_NS)
+    pw = plot_window(trace, window)
+    lo, hi = pw["start_ns"], pw["end_ns"]
     c = _Collect(trace, lo, hi).collect()
     tasks = sorted(t for t, spans in c.tasks.items() if spans)
     cmap = plt.get_cmap("tab10")
@@ -291,7 +314,7 @@ def plot_timeline(trace: Trace, path: str, window: tuple[int, int] | None = None
     ax.set_xlim(0, (hi - lo) / 1e6)
     ax.set_xlabel(f"time (ms) from {lo / 1e6:g} ms  —  bars and ticks: running; light: ready; "
                   "line: blocked")
-    ax.set_title("Per-core timeline")
+    ax.set_title(f"Per-core timeline, {W.label(pw)}\n{pw['reason']}", fontsize=10)
     ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()
     return _save(fig, path)
@@ -331,10 +354,12 @@ def plot_lock_waits(analysis: Analysis, path: str) -> str | None:
 
 def write_pngs(trace: Trace, analysis: Analysis, out_dir: str | os.PathLike,
                window: tuple[int, int] | None = None) -> list[str]:
-    """Write timeline.png, jitter.png and lock_waits.png (those with data) into ``out_dir``."""
+    """Write timeline.png, jitter.png and lock_waits.png (those with data) into ``out_dir``;
+    the timeline shows ``window`` (ns) if given, else the analysis' ``plot_window``."""
     out_dir = os.fspath(out_dir)
     os.makedirs(out_dir, exist_ok=True)
-    paths = [plot_timeline(trace, os.path.join(out_dir, "timeline.png"), window),
+    pw = W.given(*window) if window is not None else analysis.data.get("plot_window")
+    paths = [plot_timeline(trace, os.path.join(out_dir, "timeline.png"), pw),
              plot_jitter(analysis, os.path.join(out_dir, "jitter.png")),
              plot_lock_waits(analysis, os.path.join(out_dir, "lock_waits.png"))]
     return [p for p in paths if p]
