@@ -56,6 +56,23 @@ COSTS: dict[str, Cost] = {
     "ws.rx_text": Cost(30.0, 5, "payload copy + NUL, strstr-based dispatch over ~15 keys "
                        "(WebWS.cpp:6-28, main.cpp:750-792)"),
     "ws.event": Cost(10.0, 2, "connect/disconnect: client counter, cleanupClients, callback"),
+    # seed profile: LidarProjector, OccupancyMap in net_tx (svc-lidar-pose.md sections 4, 5)
+    "projector.points": Cost(25.0, 3, "computeWorldPoints32: pose copy, two rotations and 8 "
+                             "zones of cosf/sinf products (~6,000 cycles)"),
+    "net_tx.scan3d": Cost(8.0, 1, "scan3D packet build, up to 32 x 12 bytes"),
+    "occmap.mark_ray": Cost(6.0, 1, "markRay: two cell conversions and a Bresenham walk of "
+                            "~10-40 cells with the dirty bitmap (~1,400 cycles)"),
+    "net_tx.map_full": Cost(60.0, 5, "map packet: 33-byte header and a 4 KiB cell copy"),
+    "net_tx.map_delta": Cost(30.0, 5, "delta packet: a scan of the 512-byte dirty bitmap and "
+                             "one triplet per dirty cell"),
+    # seed profile: PoseService (svc-lidar-pose.md section 6)
+    "pose.cycle": Cost(12.0, 2, "one EKF cycle without measurements: millis, predict, the "
+                       "tag-pending copy in tagMux_, soft-wall and trigger checks (~2,900 "
+                       "cycles)"),
+    "pose.update": Cost(1.5, 0, "one scalar EKF update: P h, S, gain, state and the upper "
+                        "triangle (~40 float operations)"),
+    "pose.scan_beam": Cost(4.0, 1, "one scan-to-map beam: cosf, rayCast (4 divisions), the "
+                           "Jacobian and its update (~1,000 cycles)"),
     # loopTask (firmware-tasks.md section 6)
     "loop.body": Cost(12.0, 2, "one loop() pass with nothing to do: Serial.available, millis "
                       "comparisons, rail gating, housekeeping timers"),
