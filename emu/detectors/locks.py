@@ -159,8 +159,7 @@ class Lockdep(Detector):
     def _cycle(self, cycle: list[_Node]) -> None:
         # cycle = [a, b, ..., a]: edges cycle[i] -> cycle[i+1]
         edges = [(x, y, self.edges[x][y]) for x, y in zip(cycle, cycle[1:], strict=False)]
-        # one report per bug: the same classes taken at the same sites, whichever instances
-        key = frozenset((x.cls, y.cls, e[1]) for x, y, e in edges)
+        key = frozenset(cycle)  # once per set of locks (a wrapper's edges share one site)
         if key in self.reported:
             return
         self.reported.add(key)

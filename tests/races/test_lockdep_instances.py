@@ -157,6 +157,18 @@ def test_wrapper_instances_in_a_cycle_are_a_lock_order_inversion() -> None:
     assert len(set(f.data["cycle"])) == 3
 
 
+def test_two_inversions_among_wrapper_instances_are_two_findings() -> None:
+    """All edges have the wrapper's take site, yet disjoint cycles are separate bugs."""
+    def app_main() -> None:
+        a, b, c, d = Lock(), Lock(), Lock(), Lock()
+        spawn(_nester([(a, b), (c, d)], Lock.lock, Lock.unlock, 0), "t1", 3, 0)
+        spawn(_nester([(b, a), (d, c)], Lock.lock, Lock.unlock, 300), "t2", 2, 1)
+
+    k = _run(app_main)
+    assert _kinds(k) == ["lock_order", "lock_order"]
+    assert not set(k.findings[0].data["cycle"]) & set(k.findings[1].data["cycle"])
+
+
 def test_two_wrapper_instances_nested_are_clean() -> None:
     def app_main() -> None:
         outer, inner = Lock(), Lock()
