@@ -141,8 +141,8 @@ class Core:
 
     __slots__ = ("id", "current", "idle", "runnable", "crit", "crit_muxes", "crit_since",
                  "sched_suspended", "yield_pending", "spin_mux", "spin_since", "tick_ev",
-                 "pended_wakes", "pended_isrs", "in_isr", "isr_actor", "spin_total_ns",
-                 "idle_since")
+                 "pended_wakes", "pended_ready", "pended_isrs", "in_isr", "isr_actor",
+                 "spin_total_ns", "idle_since")
 
     def __init__(self, cid: int) -> None:
         self.id = cid
@@ -158,6 +158,9 @@ class Core:
         self.spin_since = 0
         self.tick_ev: list | None = None
         self.pended_wakes: list[Task] = []
+        #: xPendingReadyList: (task, wake_gen, obj) woken while this core's scheduler was
+        #: suspended; still "blocked" (its event item linked) until xTaskResumeAll
+        self.pended_ready: list[tuple] = []
         self.pended_isrs: list[tuple] = []
         self.in_isr = False
         self.isr_actor: Task = None  # type: ignore[assignment]
@@ -756,12 +759,35 @@ class Kernel:
             # switch runs at once
             core = self.cores[aff]
             idle = core.current
-            if idle.is_idle and not (core.crit or core.sched_suspended or core.in_isr):
+            if idle.is_idle and not (core.crit or core.sched_suspended or core.in_isr) \
+                    and self._first_ready(core, t):
                 idle.state = READY
                 idle.core = None
                 self._dispatch(core, t)
                 return
         self._preempt_for(t, waker_core)
+
+    def _first_ready(self, core: Core, t: Task) -> bool:
+        """Whether ``core`` would select ``t``: no other ready task it may run has a higher
+        priority or is ahead of ``t`` in its ready list (ESP-IDF selects by priority, then in
+        ready-list order)."""
+        prio = t.prio
+        mask = self._mask >> prio
+        if not mask:
+            return True
+        cid = core.id
+        ready = self.ready
+        p = prio
+        while mask:
+            if mask & 1:
+                for o in ready[p]:
+                    if o is t:
+                        break
+                    if o.state == READY and (o.affinity is None or o.affinity == cid):
+                        return False
+            mask >>= 1
+            p += 1
+        return True
 
     def _preempt_for(self, t: Task, waker_core: int | None = None) -> None:
         aff = t.affinity
@@ -787,15 +813,26 @@ class Kernel:
             cur = core.current
             if t.prio > cur.prio or cur.is_idle:
                 self._yield_core(core, t)
+                if core.sched_suspended:
+                    self._tick_pickup(cores[1 - cid], t)
                 return
         for cid in order:
             self._check_rr(cores[cid])
 
+    def _tick_pickup(self, core: Core, t: Task) -> None:
+        """The other core's scheduler is suspended and holds ``t`` off: ``core``'s next tick
+        switches to it if it outranks what ``core`` runs (xTaskIncrementTickOtherCores)."""
+        cur = core.current
+        if t.prio > cur.prio or cur.is_idle:
+            ev = core.tick_ev
+            if ev is None or ev[2] is None:
+                self._arm_rr_tick(core)
+
     def _yield_core(self, core: Core, woken: Task | None = None) -> None:
         """Make ``core`` reselect: now if it is not executing code, else at the next chance.
 
-        ``woken``: the task that caused it; an idle core takes it without a search, since an
-        idle core that may switch has no other ready task it could run.
+        ``woken``: the task that caused it; an idle core takes it without a search when no
+        other ready task it may run comes first.
         """
         if core.crit or core.sched_suspended or core.in_isr:
             core.yield_pending = True
@@ -807,7 +844,7 @@ class Kernel:
             return
         idle = core.current
         self._undispatch(core)
-        if woken is not None and idle.is_idle:
+        if woken is not None and idle.is_idle and self._first_ready(core, woken):
             self._dispatch(core, woken)
         else:
             self._reschedule(core)
@@ -1076,7 +1113,11 @@ class Kernel:
         self._make_ready(t, 0)
 
     def wake(self, t: Task, result: Any = True, obj: Any = None) -> None:
-        """Unblock ``t`` with ``result`` (the object calls this; preemption follows the rules)."""
+        """Unblock ``t`` with ``result`` (the object calls this; preemption follows the rules).
+
+        If every core ``t`` may run on has its scheduler suspended, ``t`` goes to a pending-ready
+        list (its pinned core's, else the waker's) and stays blocked until xTaskResumeAll, as
+        xTaskRemoveFromEventList does."""
         if t.state != BLOCKED:
             return
         t.wake_result = result
@@ -1092,7 +1133,8 @@ class Kernel:
             idle = core.current
             me = self._cur
             if idle.is_idle and not (core.crit or core.sched_suspended or core.in_isr) and (
-                    me is None or me.core != aff or self._isr_core is not None):
+                    me is None or me.core != aff or self._isr_core is not None) \
+                    and self._first_ready(core, t):
                 self.ready[t.prio].append(t)
                 self._mask |= 1 << t.prio
                 if self._mon:
@@ -1100,6 +1142,17 @@ class Kernel:
                 idle.state = READY
                 idle.core = None
                 self._dispatch(core, t)
+                return
+            if self.cores[aff].sched_suspended:
+                self.cores[aff].pended_ready.append((t, t.wake_gen, obj))
+                return
+        else:
+            c0, c1 = self.cores
+            if c0.sched_suspended and c1.sched_suspended:
+                w = self._isr_core if self._isr_core is not None else (
+                    self.cores[self._cur.core] if self._cur is not None
+                    and self._cur.core is not None else c0)
+                w.pended_ready.append((t, t.wake_gen, obj))
                 return
         self._make_ready(t, None, obj)
 
@@ -1253,6 +1306,18 @@ class Kernel:
                     hook(self.now_ns, actor, mux, not enter)
 
     def _interrupts_on(self, core: Core) -> None:
+        self._release_pended(core)
+        if core.yield_pending and not core.sched_suspended and self._isr_core is None:
+            self._maybe_yield_core(core)
+
+    def _release_pended(self, core: Core) -> None:
+        """What the core held off: pending-ready tasks (once its scheduler runs), timeouts of
+        held-off ticks, interrupts."""
+        if core.pended_ready and not core.sched_suspended:
+            pend0, core.pended_ready = core.pended_ready, []
+            for t, gen, obj in pend0:  # xTaskResumeAll: in pending-list order
+                if t.state == BLOCKED and t.wake_gen == gen:
+                    self._make_ready(t, core.id, obj)
         if core.pended_wakes:
             pend, core.pended_wakes = core.pended_wakes, []
             for t in pend:
@@ -1261,8 +1326,6 @@ class Kernel:
             pend2, core.pended_isrs = core.pended_isrs, []
             for args in pend2:
                 self._run_isr(*args)
-        if core.yield_pending and not core.sched_suspended and self._isr_core is None:
-            self._maybe_yield_core(core)
 
     def _maybe_yield_core(self, core: Core) -> None:
         cur = self._cur
@@ -1293,8 +1356,10 @@ class Kernel:
             self._misuse("xTaskResumeAll without vTaskSuspendAll")
         core.sched_suspended -= 1
         if core.sched_suspended == 0 and core.crit == 0:
-            had = core.yield_pending or bool(core.pended_wakes)
-            self._interrupts_on(core)
+            self._release_pended(core)
+            had = core.yield_pending  # what xTaskResumeAll returns: it yielded
+            if had and self._isr_core is None:
+                self._maybe_yield_core(core)
             return had
         return False
 
@@ -1594,9 +1659,9 @@ class Kernel:
     # ------------------------------------------------------------------ run
 
     def _boot(self, at_ns: int) -> None:
-        self.tick_phase_ns = self.choose("tick_phase", 1000) * 1000
         if self._strategy is not None:
-            self._strategy.begin(self)
+            self._strategy.begin(self)  # before the first choice: core 1's tick phase
+        self.tick_phase_ns = self.choose("tick_phase", 1000) * 1000
         self._at(at_ns, self._start_main)
         for hook in self._h.on_start:
             hook(self)

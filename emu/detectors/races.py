@@ -189,6 +189,10 @@ class HappensBefore(Detector):
                   ops=(op1, op2))
 
 
+def _verb(write: bool) -> str:
+    return "wrote" if write else "read"
+
+
 class Lockset(Detector):
     """Eraser's lockset discipline: warn when a cell written by several actors has no common lock.
 
@@ -203,7 +207,7 @@ class Lockset(Detector):
     kinds = ("lockset",)
 
     def reset(self) -> None:
-        # cell -> [state, owner id, candidate locks, last site, last actor name]
+        # cell -> [state, owner id, candidate locks, last site, last actor name, last verb]
         self.state: dict[Any, list[Any]] = {}
 
     def _locks(self, actor: Any) -> frozenset[Any]:
@@ -219,14 +223,14 @@ class Lockset(Detector):
             return
         st = self.state.get(cell)
         if st is None:
-            self.state[cell] = [_EXCLUSIVE, actor.id, None, site, actor.name]
+            self.state[cell] = [_EXCLUSIVE, actor.id, None, site, actor.name, _verb(write)]
             return
         state = st[0]
         if state == _REPORTED:
             return
         if state == _EXCLUSIVE:
             if st[1] == actor.id:
-                st[3], st[4] = site, actor.name
+                st[3], st[4], st[5] = site, actor.name, _verb(write)
                 return
             st[2] = self._locks(actor)
             state = _SHARED_MOD if write else _SHARED
@@ -238,11 +242,12 @@ class Lockset(Detector):
         if state == _SHARED_MOD and not st[2]:
             name = getattr(cell, "name", repr(cell))
             self.emit("lockset", f"'{name}' is shared and written with no common lock: "
-                      f"'{st[4]}' at {st[3]}, then '{actor.name}' at {site} holding "
-                      f"{self._describe(self._locks(actor))}", severity="warning",
-                      tasks=(st[4], actor.name), sites=(st[3], site), cell=name)
+                      f"'{st[4]}' {st[5]} it at {st[3]}, then '{actor.name}' {_verb(write)} "
+                      f"it at {site} holding {self._describe(self._locks(actor))}",
+                      severity="warning", tasks=(st[4], actor.name), sites=(st[3], site),
+                      cell=name)
             st[0] = _REPORTED
-        st[3], st[4] = site, actor.name
+        st[3], st[4], st[5] = site, actor.name, _verb(write)
 
     @staticmethod
     def _describe(locks: frozenset[Any]) -> str:
