@@ -14,9 +14,8 @@ from emu.cli import CliError
 from emu.run_summary import RunSummary
 
 #: Serial lines worth showing in the boot highlights (substrings)
-BOOT_HIGHLIGHTS = ("BugBot", "I2C", "Config", "config", "IMU", "BMI270", "LiDAR", "VL53", "Lidar",
-                   "Motion", "PCA9685", "WiFi", "Wi-Fi", "AP ", "IP", "Web", "task", "error",
-                   "fail", "FAIL", "rst:", "Guru")
+BOOT_HIGHLIGHTS = ("[BugBot]", "[I2C scan]", "[CONFIG] wifi=", "[CONFIG] ERROR", "[WiFi]",
+                   "[LidarLib]", "[BMI270]", "[Odom]", "FAIL", "fail", "rst:", "Guru")
 SLICES = 40
 
 

@@ -71,6 +71,36 @@ FIXES: dict[str, FixInfo] = {
         "second pose writer between them has its x/y overwritten",
         "odom publishes with PoseBus.update_yaw: read-modify-write in one critical section",
         "services/core/pose_bus.py, services/odom_service.py"),
+    "h24": FixInfo(
+        "H24",
+        "protocol: clients classify robot->host binary messages by length (20 = pose, 44/76 = "
+        "legacy LiDAR; software/web-ui by length alone), but the firmware's send helpers emit "
+        "other packets of those lengths unpadded (a 5-byte snapshot is 20 bytes, a 3-cell map "
+        "delta or a 1x11 map 44), which such a client misreads as a pose or a LiDAR scan "
+        "(found by the port; not in firmware-locking.md)",
+        "the snapshot and map send helpers append one zero byte to a packet of 20, 44 or 76 "
+        "bytes (clients accept the longer body)",
+        "services/net/ws_packets.py (pad_if_ambiguous)"),
+    "h1": FixInfo(
+        "H1",
+        "a same-mode CameraService::setConsumer swaps the consumer pointer and runs the old "
+        "consumer's onDeactivate (freeing the AprilTag detector) at once in the caller's task, "
+        "while cam on core 0 may be inside that consumer's onFrame using it",
+        "a same-mode switch first pauses the capture loop and waits until it reports idle "
+        "(outside onFrame), swaps, runs deactivate/activate, then restores the pause request",
+        "services/camera_service.py"),
+    "h6": FixInfo(
+        "H6",
+        "WiFiService::startWithTelemetry replaces main.cpp's vector callback with one without "
+        "the calibration check, so host vectors override calibration moves",
+        "WiFiService's vector callback refuses vectors while calibration runs, as main.cpp's",
+        "services/wifi_service.py"),
+    "h7": FixInfo(
+        "H7",
+        "CameraService::resume never checks whether the camera already runs: a second "
+        "{\"camera\":\"on\"} runs esp_camera_init on a live driver",
+        "resume leaves a running camera alone (only the pause request is cleared)",
+        "services/camera_service.py"),
 }
 """The fix options as data: name -> hazard, problem, change, files."""
 
@@ -91,6 +121,10 @@ class FirmwareFixes:
     h5: bool = _opt("h5")
     h12: bool = _opt("h12")
     h13: bool = _opt("h13")
+    h1: bool = _opt("h1")
+    h6: bool = _opt("h6")
+    h7: bool = _opt("h7")
+    h24: bool = _opt("h24")
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from emu.arduino import Serial, Wire
+from emu.arduino import Wire
 from emu.freertos import (
     pdMS_TO_TICKS,
     portENTER_CRITICAL,
@@ -119,12 +119,9 @@ class LidarService:
                 lib.start()
                 self.sensor_started_ = True
             self._unlock()
-        else:
-            Serial.println("[Lidar] I2C bus busy: no init, no retry")
         portENTER_CRITICAL(self.mux_)
         self.ok_.set(ok)
         portEXIT_CRITICAL(self.mux_)
-        Serial.println("[Lidar] VL53L5CX ranging 8x8" if ok else "[Lidar] VL53L5CX init failed")
         if self.fixes.h2:
             self.wire.timeout_ms = FIX_LOCK_MS
         last = [xTaskGetTickCount()]

@@ -59,6 +59,7 @@ from services.config.config_shell import (
     parse_shell_line,
     provisioning_line,
 )
+from services.config.config_shell import shell_line as shell_text
 from services.config.littlefs import FsFault, FsFaults, LittleFS
 from services.config.robot_config import LOOP_TIMINGS, ROBOT_CONFIG, SYSTEM
 from services.core.bus_locks import I2C_LOCK, I2C_UNLOCK, create_i2c_mutex
@@ -81,6 +82,7 @@ from services.odom_service import OdomService
 from services.pose_service import PoseService
 from services.profiles import PROFILES, FirmwareProfile, profile_of
 from services.scan_telemetry import ScanTelemetry
+from services.util.c_printf import serial_printf
 from services.util.task_util import STACK_KB, CreateTaskPSRAM
 from services.wifi_service import WiFiService
 
@@ -93,6 +95,9 @@ WIRE_RESTART_MS = 2
 SCAN_FIRST, SCAN_LAST = 0x08, 0x77
 SCAN_LOCK_MS = 500
 DEEP_SLEEP_RAIL_OFF_MS = 20
+SLEEP_RESTART_MS = 20
+SHELL_RESTART_MS = 50
+WAKE_CAUSE_UNDEFINED = 0  # esp_sleep_wakeup_cause_t: power-on or reset (no deep-sleep wake)
 LOOP_DELAY_TICKS = 2
 LOW_BATTERY_MIN_V = 0.5
 GYRO_RECAL_IDLE_MS = 3000
@@ -205,6 +210,7 @@ class CameraService:
             if millis() - t0 >= CAMERA_SUSPEND_TIMEOUT_MS:
                 return False
             vTaskDelay(pdMS_TO_TICKS(CAMERA_SUSPEND_POLL_MS))
+        Serial.println("[Cam] suspended, XCLK LOW")  # CameraService.cpp:276 (no XCLK here)
         return True
 
     def resume(self) -> None:
@@ -225,7 +231,7 @@ class Firmware:
         "last_power_log_ms", "lidar", "loop_count", "motion", "net_ok", "occ_map", "odom",
         "pose", "pose_svc", "power", "profile", "projector", "recovery_clocks", "runtime_cfg",
         "setup_done_ms", "shell",
-        "sleep_entry_in_progress", "sleep_reported", "usb_state", "wifi", "ws",
+        "sleep_entry_in_progress", "usb_state", "wifi", "ws",
         "__dict__", "__weakref__",
     )
 
@@ -236,7 +242,8 @@ class Firmware:
         self.fs = fs
         self.runtime_cfg = AppConfig()
         self.cfg_loaded = False
-        self.cfg_svc = ConfigService(fs, log=self._config_log)
+        self.cfg_svc = ConfigService(fs, log=Serial.println)
+        self.cfg_svc.on_write = self._flash_write
         self.pose = PoseBus()
         self.odom = OdomService(fixes)
         self.motion = MotionService(fixes)
@@ -247,7 +254,7 @@ class Firmware:
             else None
         self.occ_map = OccupancyMap() if profile.occupancy_map else None
         self.power = BoardPowerLib()
-        self.ws = WebWS()
+        self.ws = WebWS(pad_ambiguous=fixes.h24)
         self.wifi = WiFiService()
         self.chime = DroidChime()
         self.camera = CameraService()
@@ -263,40 +270,46 @@ class Firmware:
         self.usb_state: bool | None = None
         self.deb_raw: int | None = None
         self.deb_since_ms = 0
-        self.sleep_reported = False
+        self.minimal_boot = False
         self.setup_done_ms: int | None = None
         self.loop_count = 0
 
     # ---- setup (main.cpp:563-838) ---------------------------------------------------------
     def setup(self) -> None:
-        """The boot sequence of firmware-tasks.md section 4."""
+        """The boot sequence of firmware-tasks.md section 4, with serial-log.md's lines."""
         Serial.begin(SYSTEM.serial_baud)
         delay(SERIAL_WAIT_MS)
-        k = current_kernel()
-        Serial.println(f"[BugBot] firmware boot #{k.boot_count} (emulated port)")
-        # step 2, the RTC "boot to sleep" flag: only the runtime sleep path sets it (not ported)
+        rtc = current_kernel().hw.setdefault("rtc_slow_mem", {})  # survives esp_restart
+        if rtc.pop("boot_to_sleep", False):
+            self.minimal_sleep_boot()
+            return
+        Serial.println("\n[BugBot] setup()")
         pinMode(PINS.sleep_toggle, INPUT_PULLUP)
         delay(SLEEP_SWITCH_SETTLE_MS)
-        cause = "power-on" if k.boot_count == 0 else "software reset"
-        Serial.println(f"[Boot] wake cause: {cause}")
-        Serial.println(f"[Boot] CPU {SYSTEM.cpu_mhz} MHz")
+        raw = digitalRead(PINS.sleep_toggle)
+        serial_printf("[BugBot] wake cause=%d, sleepSwitch=%d (%s)\n", WAKE_CAUSE_UNDEFINED,
+                      raw, "RUN" if raw == HIGH else "SLEEP")
         self.start_i2c()
         self.load_config()
         cfg = self.runtime_cfg
         delay(cfg.system.boot_delay_ms)
         self.power.begin()
         if digitalRead(PINS.sleep_toggle) == LOW:
+            Serial.println("[BugBot] Switch is in SLEEP position at boot")
+            Serial.println("[BugBot] Entering deep sleep immediately")
             self.deep_sleep()
             return
         # step 9: ActuatorService.begin (servos 90 deg, buzzer off, LED off) is not ported; its
         # "last use" time is kept because the loop's rail gating reads it
         self.actuator_last_use_ms = millis()
         self.chime.begin()
-        Serial.println(f"[Power] USB {'present' if self.power.usb_present() else 'absent'}, "
-                       f"battery {self.power.battery_volts():.2f} V")
+        self.usb_log()  # the first USB-state check prints "usb init"
+        serial_printf("[BugBot] USB present(raw): %s\n",
+                      "YES" if self.power.usb_present() else "NO")
+        serial_printf("[BugBot] Battery estimate: %.2f V\n", self.power.battery_volts())
         self.debounced_sleep(millis())  # step 10: the first call is never "stable"
         self.power.set_system_enabled(True)
-        Serial.println("[Power] peripheral rail on")
+        serial_printf("[BugBot] system power enabled=%d\n", int(self.power.system_enabled()))
         self.i2c_scan()
         rc = ROBOT_CONFIG
         self.odom.start(self.pose, rc.odom_hz)
@@ -309,16 +322,26 @@ class Firmware:
             a = cfg.arena
             self.pose_svc.apply_arena_layout(a.width_mm, a.height_mm, a.tag_center_from_corner_mm)
             self.pose_svc.begin(self.pose, self.motion, None, self.lidar, self.odom)
-        Serial.println("[Tasks] odom, motion, lidar started")
         if s.espnow_enabled:
+            # EspNowService, TinyML and AprilTag are not ported here: their lines are absent
             self.espnow_mode = True
-            Serial.println("[ESP-NOW] mode selected: ESP-NOW is not emulated (no radio)")
+            Serial.println("[BugBot] ESP-NOW mode: WiFi/AP/WS/HTTP/mDNS/MIDI/UDP all DISABLED")
             self.chime.play(CHIME_STARTUP)
             self.setup_done_ms = millis()
             return
         self.setup_wifi()
         self.setup_done_ms = millis()
-        Serial.println(f"[BugBot] setup done at {self.setup_done_ms} ms")
+
+    def minimal_sleep_boot(self) -> None:
+        """The boot after a sleep request (main.cpp:300-309): it always aborts (H20)."""
+        Serial.println("\n[BugBot] minimal-sleep boot")
+        Serial.println("[BugBot] minimal sleep-entry boot")
+        pinMode(PINS.sleep_toggle, INPUT_PULLUP)
+        if not self.debounced_sleep(millis()):  # the first call is never stable
+            Serial.println("[BugBot] sleep toggle not stable LOW on minimal boot, aborting")
+            self.minimal_boot = True
+            self.power.begin()
+            return
 
     def start_i2c(self) -> None:
         """Bus recovery clocking, STOP, Wire end/2 ms/begin, 400 kHz, 100 ms, new g_i2cMutex."""
@@ -345,23 +368,18 @@ class Firmware:
         digitalWrite(sda, HIGH)
         delayMicroseconds(half)
         self.recovery_clocks = clocks
-        if clocks:
-            stuck = " (SDA still low)" if digitalRead(sda) == LOW else ""
-            Serial.println(f"[I2C] bus recovery: {clocks} SCL clocks{stuck}")
         Wire.end()
         delay(WIRE_RESTART_MS)
         Wire.begin(sda, scl)
         Wire.setClock(ROBOT_CONFIG.i2c_hz)
         Wire.setTimeOut(ROBOT_CONFIG.i2c_timeoutms)
-        create_i2c_mutex()
-        rc = ROBOT_CONFIG
-        Serial.println(f"[I2C] started on SDA {sda} / SCL {scl} at {rc.i2c_hz // 1000} kHz, "
-                       f"timeout {rc.i2c_timeoutms} ms")
+        if create_i2c_mutex() is None:
+            Serial.println("[BugBot] WARNING: failed to recreate I2C mutex")
+        else:
+            Serial.println("[BugBot] I2C mutex recreated")
 
-    def _config_log(self, line: str) -> None:
-        Serial.println(line)
-        if "written with defaults" in line:
-            cost("flash.write_file")
+    def _flash_write(self, _path: str) -> None:
+        cost("flash.write_file")
 
     def load_config(self) -> None:
         """Defaults, mount, write missing files, parse the four files, push motion, print."""
@@ -369,40 +387,35 @@ class Firmware:
         self.runtime_cfg, self.cfg_loaded = self.cfg_svc.boot_load()
         cfg = self.runtime_cfg
         self.motion.configure(cfg.motion)
-        if self.cfg_loaded:
-            Serial.println("[Config] loaded from LittleFS")
-        else:
-            Serial.println("[Config] not loaded: using defaults")
-            if cfg.system.safe_boot_on_config_error:
-                Serial.println("[Config] safe boot: running on defaults")
+        if not self.cfg_loaded and not cfg.system.safe_boot_on_config_error:
+            Serial.println("[CONFIG] Config load failed and safe-boot disabled")
         w, m, s = cfg.wifi, cfg.motion, cfg.system
-        Serial.println(f"[Config] wifi: sta={int(w.sta_enabled)} ap={int(w.ap_enabled)} "
-                       f"ap_ssid={w.ap_ssid} hostname={w.hostname}")
-        Serial.println(f"[Config] motion: field_centric={int(m.field_centric)} "
-                       f"control_rate_hz={m.control_rate_hz} teleop_timeout_ms="
-                       f"{m.teleop_timeout_ms} heading_hold={int(m.heading_hold_enabled)}")
-        Serial.println(f"[Config] system: boot_delay_ms={s.boot_delay_ms} telemetry_rate_hz="
-                       f"{s.telemetry_rate_hz} udp={int(s.udp_messages_enabled)} auto_power="
-                       f"{int(s.auto_peripheral_power)} espnow={int(s.espnow_enabled)}")
+        Serial.println("[CONFIG] ===== Active runtime config =====")
+        serial_printf("[CONFIG] wifi sta=%d ssid='%s' ap=%d ap_ssid='%s' host=%s mdns=%d "
+                      "timeout=%lu\n", w.sta_enabled, w.sta_ssid, w.ap_enabled, w.ap_ssid,
+                      w.hostname, w.mdns_enabled, w.connect_timeout_ms)
+        serial_printf("[CONFIG] motion field=%d lin=%.2f rot=%.2f ctrlHz=%lu hold=%d slew=%d\n",
+                      m.field_centric, m.max_linear_speed, m.max_rot_speed, m.control_rate_hz,
+                      m.heading_hold_enabled, m.slew_limit_enabled)
+        serial_printf("[CONFIG] system bootDelay=%lu logToSd=%d telemetry=%lu ui=%lu\n",
+                      s.boot_delay_ms, s.log_to_sd, s.telemetry_rate_hz, s.ui_update_rate_hz)
 
     def i2c_scan(self) -> None:
-        """Probe 0x08..0x77 under g_i2cMutex (500 ms)."""
+        """Probe 0x08..0x77 under g_i2cMutex (500 ms); one line of the addresses that ACK."""
         found: list[int] = []
         if I2C_LOCK(SCAN_LOCK_MS):
+            Serial.print("[I2C scan] devices at:")
             for addr in range(SCAN_FIRST, SCAN_LAST + 1):
                 Wire.beginTransmission(addr)
                 if Wire.endTransmission() == 0:
                     found.append(addr)
+                    serial_printf(" 0x%02X", addr)
+            Serial.println()
             I2C_UNLOCK()
-            names = " ".join(f"0x{a:02X}" for a in found) or "none"
-            Serial.println(f"[I2C] scan: {names} ({len(found)} devices)")
-        else:
-            Serial.println("[I2C] scan skipped: bus busy")
         self.i2c_devices = found
 
     def deep_sleep(self) -> None:
         """Switch at SLEEP on power-up: arm wake on GPIO2 high, rail off, 20 ms, deep sleep."""
-        Serial.println("[Sleep] switch at SLEEP: deep sleep until it moves to RUN")
         self.power.set_system_enabled(False)
         delay(DEEP_SLEEP_RAIL_OFF_MS)
         while True:  # deep sleep: nothing runs until a wake reset (not emulated)
@@ -440,23 +453,31 @@ class Firmware:
         else:
             ok = self.wifi.start(self.ws)
         self.net_ok = ok
-        if ok:
-            if s.midi_enabled:
-                Serial.println("[MIDI] AppleMIDI session 'BugBot' on port 5004 (not emulated)")
-            if w.mdns_enabled:
-                Serial.println(f"[mDNS] {w.hostname}.local (not emulated)")
+        mdns_up = False
+        if not ok:
+            Serial.println("[BugBot] Network bring-up FAILED")
         else:
-            Serial.println("[WiFi] network start failed: no web UI, MIDI or mDNS")
+            if not s.midi_enabled:
+                Serial.println("[MIDI] disabled by config")
+            # MidiService is not ported: its three start lines are absent
+            if w.mdns_enabled:
+                mdns_up = True  # mDNS is not emulated: MDNS.begin succeeds
+                serial_printf("[BugBot] mDNS ready: http://%s.local/config\n", w.hostname)
         self.ws.on_connect(lambda: self.chime.play(CHIME_CONNECTED))
         self.ws.on_disconnect(lambda: self.chime.play(CHIME_DISCONNECTED))
         self.ws.on_text(self.on_ws_text)
-        # 7: CV services and TinyML are not ported
+        # 7: CV services, TinyML and the port-81 camera server are not ported (no lines)
         if self.camera.start():
-            Serial.println("[Camera] capture task started; suspending until 'camera on'")
             self.camera.suspend()
+            Serial.println("[BugBot] camera suspended on startup (thermal test)")
+        else:
+            Serial.println("[BugBot] Camera service failed to start")
         # 9: calibration (CalibService, kinematics.cfg) is not ported
         if ok:
-            Serial.println(f"[WiFi] IP {self.wifi.ip()}, http://{w.hostname}.local/")
+            ip = self.wifi.ip()
+            serial_printf("[BugBot] IP=%s  UI: http://%s/config\n", ip, ip)
+            if mdns_up:
+                serial_printf("[BugBot] mDNS UI: http://%s.local/config\n", w.hostname)
         self.chime.play(CHIME_STARTUP)
 
     def calibration_running(self) -> bool:
@@ -498,6 +519,11 @@ class Firmware:
         self.loop_count += 1
         cost("loop.body")
         self.serial_shell()
+        if self.minimal_boot:  # setup() returned early: only the USB and switch checks act
+            self.usb_log()
+            self.check_sleep_switch(millis())
+            vTaskDelay(LOOP_DELAY_TICKS)
+            return
         if self.setup_done_ms is None:
             vTaskDelay(LOOP_DELAY_TICKS)
             return
@@ -518,15 +544,17 @@ class Firmware:
         if not sleeping and not auto and not self.power.system_enabled():
             self.power.set_system_enabled(True)
             self.motion.signal_power_restored()
+            Serial.println("[BugBot] Re-enabled system power in loop")
         self.usb_log()  # 4 (the USB battery-LED pulse needs ActuatorService: not ported)
         if auto and not sleeping:
             self.auto_power(now)
         if now - self.last_power_log_ms > LOOP_TIMINGS.power_log_ms:
             self.last_power_log_ms = now
-            Serial.println(f"[Power] rail={int(self.power.system_enabled())} "
-                           f"usb={int(self.power.usb_present())} "
-                           f"battery={self.power.battery_volts():.2f}V "
-                           f"clients={self.ws.client_count()}")
+            p = self.power
+            serial_printf("[PWR] usbRaw=%d usb=%d sleepRaw=%d enabled=%d ws=%u bat=%.2f\n",
+                          digitalRead(p.usb_pin), p.usb_present(),
+                          digitalRead(PINS.sleep_toggle), p.system_enabled(),
+                          self.ws.client_count(), p.battery_volts())
         self.check_sleep_switch(now)
         self.low_battery(now)
         if self.motion.is_idle():  # 9: needs the sleep-quiesced flag: never true here
@@ -550,12 +578,13 @@ class Firmware:
             self.power.set_system_enabled(False)
 
     def usb_log(self) -> None:
-        """Print USB plug/unplug changes."""
+        """The USB-state check: "usb init" on the first call, then every change (no debounce)."""
         usb = self.power.usb_present()
-        if usb != self.usb_state:
-            if self.usb_state is not None:
-                Serial.println(f"[Power] USB {'connected' if usb else 'removed'}")
-            self.usb_state = usb
+        if self.usb_state is None:
+            serial_printf("[BugBot] usb init: %d\n", usb)
+        elif usb != self.usb_state:
+            serial_printf("[BugBot] usb transition: %d -> %d\n", self.usb_state, usb)
+        self.usb_state = usb
 
     def debounced_sleep(self, now: int) -> bool:
         """80 ms debounce of the SLEEP level; the first call is never stable."""
@@ -567,10 +596,15 @@ class Firmware:
         return raw == LOW and now - self.deb_since_ms >= LOOP_TIMINGS.sleep_debounce_ms
 
     def check_sleep_switch(self, now: int) -> None:
-        """Debounced switch at SLEEP -> sleep reboot (the sleep paths are not ported)."""
-        if self.debounced_sleep(now) and not self.sleep_reported:
-            self.sleep_reported = True
-            Serial.println("[Sleep] switch at SLEEP: sleep reboot requested (not emulated)")
+        """Debounced switch at SLEEP: set the RTC flag, restart 20 ms later (minimal boot)."""
+        if not self.debounced_sleep(now):
+            return
+        Serial.println("[BugBot] Sleep switch moved to SLEEP")
+        Serial.println("[BugBot] scheduling minimal sleep boot")
+        # the LED off step needs ActuatorService (not ported)
+        current_kernel().hw.setdefault("rtc_slow_mem", {})["boot_to_sleep"] = True
+        delay(SLEEP_RESTART_MS)
+        esp_restart()
 
     def low_battery(self, now: int) -> None:
         """At most every 60 s: 0.5 V < battery < 3.5 V -> LOW_BATTERY chime."""
@@ -581,7 +615,6 @@ class Firmware:
         if LOW_BATTERY_MIN_V < v < LOOP_TIMINGS.low_battery_v:
             self.chime.play(CHIME_LOW_BATTERY)
             self.last_low_batt_ms = now
-            Serial.println(f"[Power] low battery {v:.2f} V")
 
     # ---- serial shell (main.cpp:947-1071) -------------------------------------------------
     def serial_shell(self) -> None:
@@ -594,61 +627,73 @@ class Firmware:
             self.shell_line(line)
 
     def _save(self) -> bool:
-        for _ in range(4):
-            cost("flash.write_file")
         return self.cfg_svc.save_all(self.runtime_cfg)
 
     def shell_line(self, line: str) -> None:
-        """One serial command."""
+        """One serial command (main.cpp:947-1056), with the firmware's lines."""
         c = parse_shell_line(line)
         K = ShellCommandKind
         cfg = self.runtime_cfg
+        say = Serial.println
         if c.kind is K.EMPTY:
             return
         if c.kind is K.LIST:
             for out in format_config_list(cfg):
-                Serial.println(out)
+                say(out)
         elif c.kind is K.HELP:
             for out in help_lines():
-                Serial.println(out)
+                say(out)
         elif c.kind is K.SAVE:
-            Serial.println("[Config] saved" if self._save() else "[Config] save failed")
+            say(shell_text("saved" if self._save() else "save_failed"))
         elif c.kind is K.RELOAD:
             self.cfg_svc.reload(cfg)
             self.motion.configure(cfg.motion)
-            Serial.println("[Config] reloaded")
+            say(shell_text("reloaded"))
         elif c.kind is K.SET:
-            r = apply_set(cfg, c.key or "", c.value or "")
-            Serial.println(r.message)
-            if r.ok:
+            key, value = c.key or "", c.value or ""
+            r = apply_set(cfg, key, value)
+            if not r.ok:
+                say(shell_text("unknown_key", key))
+            else:
                 self.motion.configure(cfg.motion)
-                if not self._save():
-                    Serial.println("[Config] save failed")
+                if self._save():
+                    say(shell_text("set_ok", key, value))
+                else:
+                    say(shell_text("set_save_failed", key))
         elif c.kind in (K.ESPNOW_INIT, K.REGENERATE_KEY):
             enable = c.kind is K.ESPNOW_INIT
             dev, key = espnow_provision(cfg, current_kernel().rng("espnow.keys"), enable)
             if not self._save():
-                Serial.println("[Config] save failed")
+                say(shell_text("espnow_init_failed" if enable else "regenerate_failed"))
                 return
-            Serial.println(provisioning_line(dev, key, STA_MAC, cfg.system.espnow_channel or 1))
+            say(provisioning_line(dev, key, STA_MAC, cfg.system.espnow_channel))
             if enable:
-                delay(50)
+                say(shell_text("espnow_init_ok"))
+                delay(SHELL_RESTART_MS)
                 esp_restart()
+            else:
+                say(shell_text("regenerate_ok"))
         elif c.kind is K.ESPNOW_OFF:
             espnow_off(cfg)
             if self._save():
+                say(shell_text("espnow_off_ok"))
+                delay(SHELL_RESTART_MS)
                 esp_restart()
+            else:
+                say(shell_text("espnow_off_failed"))
         elif c.kind is K.FLASH:
-            Serial.println("[Boot] download mode requested: restarting")
-            esp_restart()
+            say(shell_text("flash"))
+            esp_restart()  # the ROM download mode is not emulated: a plain restart
         elif c.kind is K.CAMERA_ON:
             self.camera.resume()
+            say(shell_text("camera_on"))
         elif c.kind is K.CAMERA_OFF:
             self.camera.suspend()
+            say(shell_text("camera_off"))
         elif c.kind is K.TEMP:
-            Serial.println(f"[Temp] {DIE_TEMP_C:.1f} C")
+            say(shell_text("temp", DIE_TEMP_C))
         else:
-            Serial.println(f"Unknown command: {c.line} (type 'help')")
+            say(shell_text("unknown_command", c.line))
 
 
 # ---------------------------------------------------------------------- the entry

@@ -198,10 +198,8 @@ class MotionService:
         return self._load_cmd()
 
     def request_sleep(self) -> None:
-        """Sticky sleep request: motors stopped, task parked."""
+        """Sticky sleep request: the task parks on its next pass (no notification)."""
         self.sleep_requested_ = True
-        if self.task is not None:
-            xTaskNotifyGive(self.task)
 
     def is_idle(self) -> bool:
         """Parked after a sleep request (never true in normal running)."""
@@ -278,7 +276,7 @@ class MotionService:
                     L = T = R = 0.0
                     st.deadman_stops += 1
             elif teleop > 0 and now - last_command > teleop:
-                self._store_cmd(0.0, 0.0, 0.0)  # zeroes an already-zero command [defect]
+                L = T = R = 0.0  # the local copies only (already zero): no deadman [defect]
             cost("motion.control")
             m = math.sqrt(L * L + T * T)
             has_translation = m > dead

@@ -103,6 +103,7 @@ class OdomService:
         self.task: Any = None
         self.drv_mtx_: Any = None
         self.stats = OdomStats()
+        self.ready_ns: int | None = None  # emulator side: when imuReady_ was set
 
     # ---- start ----------------------------------------------------------------------------
     def start(self, bus: PoseBus, hz: int) -> bool:
@@ -151,7 +152,7 @@ class OdomService:
                 continue
             if self._begin():
                 return
-            Serial.println("[Odom] BMI270 init failed, retrying in 1 s")
+            Serial.println("[Odom] BMI270 init FAILED")
             for _ in range(RETRY_STEPS):
                 if self.sleep_requested_:
                     break
@@ -160,16 +161,15 @@ class OdomService:
     def _begin(self) -> bool:
         self._drv_lock()
         ok = self.imu.begin()
-        bias = 0.0
         if ok:
             self.imu.set_invert(True)
             assert self.bus is not None
             self.imu.set_offset_deg(self.bus.get().yaw_rad * 180.0 / math.pi)
-            bias = self.imu.get_bias_dps()
         self._drv_unlock()
         if ok:
             self.imu_ready_ = True
-            Serial.println(f"[Odom] BMI270 ready, gyro bias {bias:.3f} dps")
+            self.ready_ns = current_kernel().now_ns
+            Serial.println("[Odom] BMI270 init OK")
         return ok
 
     def _sample(self) -> None:

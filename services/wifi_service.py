@@ -26,8 +26,9 @@ from emu.kernel import current_kernel
 from services.config.app_config import consumer_telemetry_period_ms
 from services.config.robot_config import TELEMETRY
 from services.costs import cost
-from services.net.web_ws import WS_PATH, WebWS
+from services.net.web_ws import WebWS
 from services.net.ws_text import BatteryText
+from services.util.c_printf import serial_printf
 from services.util.task_util import STACK_KB, CreateTaskPSRAM
 
 TASK_NAME = "net_tx"
@@ -42,6 +43,9 @@ STA_ASSOC_MS = 1500  # emulation: association time when the network exists (esti
 TX_POWER_DBM = 15
 AP_IP = "192.168.4.1"
 STA_IP = "192.168.1.50"  # emulation: the address a joined station reports
+STA_RSSI_DBM = -55  # emulation: the signal a joined station reports
+WIFI_MODE = {"off": 0, "sta": 1, "ap": 2, "ap+sta": 3}  # wifi_mode_t
+WL_CONNECTED, WL_DISCONNECTED, WL_STOPPED = 3, 6, 254  # wl_status_t (Arduino-ESP32 3.x)
 
 
 def _due(now: int, deadline: int) -> bool:
@@ -111,28 +115,40 @@ class WiFiService:
         self.stop()
         vTaskDelay(pdMS_TO_TICKS(START_SETTLE_MS))
         if not self.sta_enabled and not self.ap_enabled:
-            Serial.println("[WiFi] STA and AP both disabled")
+            Serial.println("[WiFi] Both STA and AP disabled")
             return False
-        if self.sta_enabled and self.sta_ssid:
-            self.mode = "ap+sta" if self.ap_enabled else "sta"
-            vTaskDelay(pdMS_TO_TICKS(MODE_SETTLE_MS))
-            self.sta_connected = self._sta_connect()
-            Serial.println(f"[WiFi] STA '{self.sta_ssid}' "
-                           + ("connected" if self.sta_connected else "not connected (timeout)"))
+        if self.sta_enabled:
+            if not self.sta_ssid:
+                Serial.println("[WiFi] STA skipped: SSID is blank")
+            else:
+                serial_printf("[WiFi] STA: SSID='%s'\n", self.sta_ssid)
+                self.mode = "ap+sta" if self.ap_enabled else "sta"
+                vTaskDelay(pdMS_TO_TICKS(MODE_SETTLE_MS))
+                self.sta_connected = self._sta_connect()
+                if self.sta_connected:
+                    serial_printf("[WiFi] STA up: %s RSSI=%d dBm\n", STA_IP, STA_RSSI_DBM)
+                else:
+                    Serial.println("[WiFi] STA connect FAILED")
         if self.ap_enabled:
+            serial_printf("[WiFi] AP: SSID='%s'\n", self.ap_ssid)
             if not self.sta_enabled or not self.sta_ssid:
                 self.mode = "ap"
                 vTaskDelay(pdMS_TO_TICKS(MODE_SETTLE_MS))
             self.ap_up = not (0 < len(self.ap_pass) < 8)
-            Serial.println(f"[WiFi] AP '{self.ap_ssid}' "
-                           + (f"up at {AP_IP}" if self.ap_up else "failed"))
+            if self.ap_up:
+                serial_printf("[WiFi] AP up: %s\n", AP_IP)
+            else:
+                Serial.println("[WiFi] AP start FAILED")
         if not self.sta_connected and not self.ap_up:
-            Serial.println("[WiFi] no network came up")
             return False
         self.started = True
-        ok = ws.begin()
-        Serial.println(f"[WiFi] web server on port 80, WebSocket {WS_PATH}")
-        return ok
+        return ws.begin()
+
+    def _status(self) -> int:
+        """WiFi.status() as wl_status_t: stopped unless the station part runs."""
+        if "sta" not in self.mode:
+            return WL_STOPPED
+        return WL_CONNECTED if self.sta_connected else WL_DISCONNECTED
 
     def _sta_connect(self) -> bool:
         nets = current_kernel().hw.get("wifi_networks") or {}
@@ -168,21 +184,28 @@ class WiFiService:
         out: list[Any] = [None]
         if not CreateTaskPSRAM(self._net_tx, TASK_NAME, TASK_STACK, None, TASK_PRIO, TASK_CORE,
                                out):
+            Serial.println("[WiFi] TX task create FAILED")
             return False
         self.task = out[0]
+        serial_printf("[WiFi] TX task started (pose=%lu Hz, lidar=%lu Hz)\n", pose_hz, lidar_hz)
         return True
 
     def stop(self) -> None:
         """Delete net_tx, then STA disconnect, AP stop, driver disconnect/stop, Wi-Fi off."""
+        serial_printf("[WiFi] stop(): before mode=%d status=%d\n", WIFI_MODE[self.mode],
+                      self._status())
         if self.task is not None:
             vTaskDelete(self.task)  # plain delete of a WithCaps task: leaks its stack (H9)
             self.task = None
+            Serial.println("[WiFi] tx task deleted")
         self.started = False
         for _ in range(5):
             vTaskDelay(pdMS_TO_TICKS(STOP_STEP_MS))
         self.sta_connected = False
         self.ap_up = False
         self.mode = "off"
+        serial_printf("[WiFi] stop(): after mode=%d status=%d\n", WIFI_MODE[self.mode],
+                      self._status())
 
     def is_up(self) -> bool:
         """Started and STA connected or AP active."""
@@ -219,6 +242,8 @@ class WiFiService:
             if _due(now, next_reconn):
                 next_reconn += t.sta_reconnect_check_ms
                 if "sta" in self.mode and not self.sta_connected:
+                    serial_printf("[WiFi] TX: STA link lost (status=%d), reconnecting\u2026\n",
+                                  self._status())
                     self.reconnect()
             if _due(now, next_pose):
                 cost("net_tx.pose")

@@ -195,7 +195,7 @@ SYSTEM = SectionSpec("system", "/config/system.cfg", "# System configuration", "
     _k(Y, "pairing_key", S, serial_settable=False, clamp="same parsing as device_id"),
 ))
 
-ARENA = SectionSpec("arena", "/config/arena.cfg", "# Arena configuration", "arena", (
+ARENA = SectionSpec("arena", "/config/arena.cfg", "# Arena dimensions and tag layout", "arena", (
     _k(A, "width_mm", F, decimals=1, applied="-", clamp="portal raises to >=100"),
     _k(A, "height_mm", F, decimals=1, applied="-", clamp="portal raises to >=100"),
     _k(A, "tag_center_from_corner_mm", F, decimals=1, applied="-"),

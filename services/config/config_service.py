@@ -2,8 +2,9 @@
 
 Boot: `begin()` mounts (format on failure), creates `/config` and writes any missing file with
 struct defaults; `load(cfg)` parses wifi, motion, system, arena into `cfg` in place. `reload` is
-the same parse without defaults or file creation. Every line the parser does not apply as
-written gets one warning, collected in `warnings` and printed through `log`.
+the same parse without defaults or file creation. `log` receives exactly the Serial lines the
+firmware prints (serial-log.md, ConfigService.cpp); every line the parser does not apply as
+written also gets an emulator-side note in `warnings`, which is never printed on Serial.
 """
 
 from __future__ import annotations
@@ -22,12 +23,36 @@ from services.config.app_config import (
 from services.config.c_numbers import c_trim
 from services.config.config_values import convert, format_value
 from services.config.littlefs import LittleFS
+from services.util.c_printf import c_format
 
 CONFIG_DIR = "/config"
 LOG_PREFIX = "[Config] "
 COMMENT_PREFIXES = ("#", ";", "//")
 UTF16_BOMS = (b"\xff\xfe", b"\xfe\xff")
 UTF8_BOM = "\ufeff"
+
+SERIAL = {
+    "mount_failed": "[CONFIG] LittleFS mount failed",
+    "unavailable": "[CONFIG] LittleFS unavailable, using defaults",
+    "reload_failed": "[CONFIG] LittleFS reload failed, FS unavailable",
+    "open_failed": "[CONFIG] Failed to open %s for write\n",
+    "short_write": "[CONFIG] Short write on %s\n",
+    "no_folder": "[CONFIG] /config folder not found; using defaults",
+    "missing": "[CONFIG] Missing file: %s\n",
+    "utf16": "[CONFIG] ERROR: %s looks like UTF-16. Save as UTF-8/plain text.\n",
+    "loading": "[CONFIG] Loading %s\n",
+    "malformed": "[CONFIG] Skipping malformed line in %s: %s\n",
+    "unknown": "[CONFIG][%s] Unknown key: %s\n",
+    "summary": "[CONFIG] wifi=%d motion=%d system=%d arena=%d\n",
+    "saved": "[CONFIG] Saved all config files to LittleFS",
+}
+"""The firmware's ConfigService lines (printf formats; a format without a newline is a println)."""
+
+
+def _serial(kind: str, *args: object) -> str:
+    """One firmware line as it appears in the Serial log (without its line ending)."""
+    return c_format(SERIAL[kind], *args).rstrip("\n")
+
 
 MESSAGES = {
     "utf16": "{path}: starts with a UTF-16 byte order mark, whole file ignored (save as UTF-8)",
@@ -59,6 +84,7 @@ class ParseReport:
     parsed: bool
     applied: list[tuple[str, str]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    serial: list[str] = field(default_factory=list)  # the firmware's lines, in order
 
 
 def parse_config_bytes(data: bytes, section: SectionSpec, target: object,
@@ -69,7 +95,9 @@ def parse_config_bytes(data: bytes, section: SectionSpec, target: object,
     if data[:2] in UTF16_BOMS:
         report.parsed = False
         report.warnings.append(_msg("utf16", path=path))
+        report.serial.append(_serial("utf16", path))
         return report
+    report.serial.append(_serial("loading", path))
     lines = data.split(b"\n")
     if lines and lines[-1] == b"":
         lines.pop()
@@ -90,12 +118,14 @@ def _parse_line(text: str, number: int, section: SectionSpec, target: object, pa
     bom = BOM_NOTE if line.startswith(UTF8_BOM) else ""
     eq = line.find("=")
     if eq < 0:
+        report.serial.append(_serial("malformed", path, line))
         return [_msg("malformed", path=path, line=number, text=line, bom=bom)]
     key, value = c_trim(line[:eq]), c_trim(line[eq + 1:])
     if not key:
         return [_msg("empty_key", path=path, line=number, text=line)]
     spec = section.key(key)
     if spec is None:
+        report.serial.append(_serial("unknown", section.name, key))
         return [_msg("unknown", path=path, line=number, key=key, section=section.name, bom=bom)]
     warnings = []
     if key in first_line:
@@ -130,23 +160,36 @@ class ConfigService:
         self.log = log
         self.warnings: list[str] = []
         self.available = False
+        self.on_write: Callable[[str], None] | None = None  # each file write (flash cost)
 
-    def _say(self, line: str, warning: bool = False) -> None:
-        if warning:
-            self.warnings.append(line)
-        self.log(line)
+    def _note(self, line: str) -> None:
+        """An emulator-side note (not firmware output)."""
+        self.warnings.append(line)
 
-    def begin(self) -> bool:
-        """Mount with format-on-failure, create /config, write missing default files."""
+    def _print(self, kind: str, *args: object) -> None:
+        """A firmware Serial line."""
+        self.log(_serial(kind, *args))
+
+    def _begin_fs(self) -> bool:
+        """beginFs_: mount (format on failure) once, create /config; prints a mount failure."""
+        if self.available:
+            return True
         if not self.fs.begin(format_on_fail=True):
-            self.available = False
-            self._say(_msg("mount_failed"), warning=True)
+            self._note(_msg("mount_failed"))
+            self._print("mount_failed")
             return False
         if self.fs.formatted_on_mount:
-            self._say(_msg("formatted"), warning=True)
+            self._note(_msg("formatted"))
         if not self.fs.exists(CONFIG_DIR):
             self.fs.mkdir(CONFIG_DIR)
         self.available = True
+        return True
+
+    def begin(self) -> bool:
+        """Mount with format-on-failure, create /config, write missing default files."""
+        if not self._begin_fs():
+            self._print("unavailable")
+            return False
         self.ensure_default_files()
         return True
 
@@ -158,25 +201,33 @@ class ConfigService:
             if self.fs.exists(section.path):
                 continue
             if self._write(section, getattr(defaults, section.attr)):
-                written.append(section.path)
-                self._say(_msg("default_written", path=section.path))
+                written.append(section.path)  # an expected first-boot step: no note
             else:
-                self._say(_msg("default_failed", path=section.path), warning=True)
+                self._note(_msg("default_failed", path=section.path))
         return written
 
     def load(self, cfg: AppConfig) -> bool:
         """Parse the four files into `cfg` in place; true if wifi, motion or system was parsed."""
         if not self.available:
             return False
+        if not self.fs.exists(CONFIG_DIR):
+            self._print("no_folder")
+            return False
         loaded = False
+        flags = {}
         for section in SECTIONS:
             report = self.parse_file(section, cfg)
+            flags[section.name] = int(report.parsed)
             loaded |= report.parsed and section.name in LOADED_SECTIONS
         apply_empty_ssid_rule(cfg)
+        self._print("summary", flags["wifi"], flags["motion"], flags["system"], flags["arena"])
         return loaded
 
     def reload(self, cfg: AppConfig) -> bool:
         """Serial `reload`: re-parse into the current values (no reset, no file creation)."""
+        if not self._begin_fs():
+            self._print("reload_failed")
+            return False
         return self.load(cfg)
 
     def boot_load(self) -> tuple[AppConfig, bool]:
@@ -187,31 +238,44 @@ class ConfigService:
         return cfg, self.load(cfg)
 
     def parse_file(self, section: SectionSpec, cfg: AppConfig) -> ParseReport:
-        """Parse one section's file into `cfg`, logging its warnings."""
+        """Parse one section's file into `cfg`, printing its lines and noting its warnings."""
         data = self.fs.read_bytes(section.path) if self.available else None
         if data is None:
             report = ParseReport(section.path, parsed=False)
             report.warnings.append(_msg("missing", path=section.path, section=section.name))
+            report.serial.append(_serial("missing", section.path))
         else:
             report = parse_config_bytes(data, section, getattr(cfg, section.attr))
-        for line in report.warnings:
-            self._say(line, warning=True)
+        for line in report.serial:
+            self.log(line)
+        self.warnings.extend(report.warnings)
         return report
 
     def save_all(self, cfg: AppConfig) -> bool:
         """Rewrite wifi, motion, system, arena in order; stop at the first failure."""
-        if not self.available:
+        if not self._begin_fs():
             return False
+        if not self.fs.exists(CONFIG_DIR):
+            self.fs.mkdir(CONFIG_DIR)
         for section in SECTIONS:
             if not self._write(section, getattr(cfg, section.attr)):
-                self._say(_msg("save_failed", path=section.path), warning=True)
+                self._note(_msg("save_failed", path=section.path))
                 return False
+        self._print("saved")
         return True
 
     def _write(self, section: SectionSpec, values: object) -> bool:
+        """saveText_: open for write (truncate), write, close; prints its failures."""
         data = format_section(section, values)
+        if self.on_write is not None:
+            self.on_write(section.path)
         f = self.fs.open(section.path, "w")
         if f is None:
+            self._print("open_failed", section.path)
             return False
         with f:
-            return f.write(data) == len(data)
+            n = f.write(data)
+        if n != len(data):
+            self._print("short_write", section.path)
+            return False
+        return True

@@ -2,7 +2,8 @@
 
 The loop task feeds Serial bytes to `SerialLineReader`, classifies each line with
 `parse_shell_line` and, for `key=value`, calls `apply_set`; saving, motion push and restarts stay
-with the caller. Message texts are the emulator's own (the spec does not quote the firmware's).
+with the caller. The lines the shell prints are the firmware's (`SHELL_LINES`, `format_config_list`,
+`help_lines`; serial-log.md "Serial config shell"); `SetResult.message` is an emulator-side note.
 """
 
 from __future__ import annotations
@@ -11,13 +12,119 @@ import random
 from dataclasses import dataclass
 from enum import Enum
 
-from services.config.app_config import SECTIONS, AppConfig, find_key
+from services.config.app_config import AppConfig, find_key
 from services.config.c_numbers import c_trim
 from services.config.config_values import convert, format_value
+from services.util.c_printf import c_format
 
 MAX_LINE_CHARS = 256
 PASSWORD_KEYS = frozenset({"sta_password", "ap_password"})
 FW_VERSION = 1
+
+SHELL_LINES: dict[str, str] = {
+    "espnow_init_line": "ESPNOW_INIT id=%s key=%s mac=%s ch=%u fw=%u\n",
+    "espnow_init_failed": "[CFG] espnow_init: save FAILED",
+    "espnow_init_ok": "[CFG] espnow_init OK  -  rebooting into ESP-NOW mode",
+    "regenerate_failed": "[CFG] regenerate_key: save FAILED",
+    "regenerate_ok": "[CFG] regenerate_key OK (no reboot)",
+    "espnow_off_failed": "[CFG] espnow_off: save FAILED",
+    "espnow_off_ok": "[CFG] espnow_off OK  -  rebooting into WiFi mode",
+    "flash": "[BugBot] entering download mode...",
+    "camera_on": "[BugBot] camera resume requested",
+    "camera_off": "[BugBot] camera suspend requested",
+    "temp": "[TEMP] ESP32-S3 die: %.1f C\n",
+    "saved": "[CFG] Saved OK",
+    "save_failed": "[CFG] Save FAILED",
+    "reloaded": "[CFG] Reloaded from flash",
+    "unknown_command": "[CFG] Unknown command: %s  (type 'help')\n",
+    "set_ok": "[CFG] OK: %s = %s  (saved)\n",
+    "set_save_failed": "[CFG] Set OK but save FAILED: %s\n",
+    "unknown_key": "[CFG] Unknown key: %s  (type 'help')\n",
+}
+"""The shell's own lines (main.cpp:939-1054), as printf formats."""
+
+HELP_LINES: tuple[str, ...] = (
+    "[CFG] Commands:",
+    "[CFG]   list               -  print all current values",
+    "[CFG]   save               -  write current config to flash",
+    "[CFG]   reload             -  reload config from flash",
+    "[CFG]   help               -  this message",
+    "[CFG]   key=value          -  set a config key and save",
+    "[CFG]   espnow_init        -  provision id+key, enable ESP-NOW, print ESPNOW_INIT, reboot",
+    "[CFG]   regenerate_key     -  roll pairing_key only (re-bind host), print ESPNOW_INIT",
+    "[CFG]   espnow_off         -  disable ESP-NOW, reboot into WiFi mode",
+    "[CFG] Keys (wifi): sta_enabled sta_ssid sta_password ap_enabled ap_ssid",
+    "[CFG]              ap_password hostname mdns_enabled connect_timeout_ms wifi_sleep",
+    "[CFG] Keys (motion): field_centric max_linear_speed max_rot_speed input_deadband",
+    "[CFG]               control_rate_hz teleop_timeout_ms heading_hold_enabled",
+    "[CFG]               heading_kp heading_ki heading_kd slew_limit_enabled slew_rate",
+    "[CFG] Keys (system): boot_delay_ms serial_baud safe_boot_on_config_error log_to_sd",
+    "[CFG]               telemetry_rate_hz ui_update_rate_hz start_web_ui_on_boot",
+    "[CFG]               midi_enabled udp_messages_enabled auto_peripheral_power",
+    "[CFG]               peripheral_idle_timeout_ms peripheral_power_on_settle_ms",
+    "[CFG] Keys (espnow): espnow_enabled espnow_channel device_id",
+    "[CFG]               (pairing_key is set only via espnow_init / regenerate_key)",
+    "[CFG] Keys (arena): width_mm height_mm tag_center_from_corner_mm tag_size_mm",
+    "[CFG] Note: wifi/system/arena changes take effect on next reboot.",
+    "[CFG]       motion changes apply immediately.",
+)
+"""The `help` block (main.cpp:897-919)."""
+
+LIST_LINES: tuple[tuple[str, str | None, str], ...] = (
+    ("[CFG] === wifi ===", None, ""),
+    ("[CFG] sta_enabled=%s\n", "wifi", "sta_enabled"),
+    ("[CFG] sta_ssid=%s\n", "wifi", "sta_ssid"),
+    ("[CFG] sta_password=%s\n", "wifi", "sta_password"),
+    ("[CFG] ap_enabled=%s\n", "wifi", "ap_enabled"),
+    ("[CFG] ap_ssid=%s\n", "wifi", "ap_ssid"),
+    ("[CFG] ap_password=%s\n", "wifi", "ap_password"),
+    ("[CFG] hostname=%s\n", "wifi", "hostname"),
+    ("[CFG] mdns_enabled=%s\n", "wifi", "mdns_enabled"),
+    ("[CFG] connect_timeout_ms=%lu\n", "wifi", "connect_timeout_ms"),
+    ("[CFG] wifi_sleep=%s\n", "wifi", "wifi_sleep"),
+    ("[CFG] === motion ===", None, ""),
+    ("[CFG] field_centric=%s\n", "motion", "field_centric"),
+    ("[CFG] max_linear_speed=%.3f\n", "motion", "max_linear_speed"),
+    ("[CFG] max_rot_speed=%.3f\n", "motion", "max_rot_speed"),
+    ("[CFG] input_deadband=%.3f\n", "motion", "input_deadband"),
+    ("[CFG] control_rate_hz=%lu\n", "motion", "control_rate_hz"),
+    ("[CFG] teleop_timeout_ms=%lu\n", "motion", "teleop_timeout_ms"),
+    ("[CFG] heading_hold_enabled=%s\n", "motion", "heading_hold_enabled"),
+    ("[CFG] heading_kp=%.6f\n", "motion", "heading_kp"),
+    ("[CFG] heading_ki=%.6f\n", "motion", "heading_ki"),
+    ("[CFG] heading_kd=%.6f\n", "motion", "heading_kd"),
+    ("[CFG] slew_limit_enabled=%s\n", "motion", "slew_limit_enabled"),
+    ("[CFG] slew_rate=%.3f\n", "motion", "slew_rate"),
+    ("[CFG] === system ===", None, ""),
+    ("[CFG] boot_delay_ms=%lu\n", "system", "boot_delay_ms"),
+    ("[CFG] serial_baud=%lu\n", "system", "serial_baud"),
+    ("[CFG] safe_boot_on_config_error=%s\n", "system", "safe_boot_on_config_error"),
+    ("[CFG] log_to_sd=%s\n", "system", "log_to_sd"),
+    ("[CFG] telemetry_rate_hz=%lu\n", "system", "telemetry_rate_hz"),
+    ("[CFG] ui_update_rate_hz=%lu\n", "system", "ui_update_rate_hz"),
+    ("[CFG] start_web_ui_on_boot=%s\n", "system", "start_web_ui_on_boot"),
+    ("[CFG] midi_enabled=%s\n", "system", "midi_enabled"),
+    ("[CFG] udp_messages_enabled=%s\n", "system", "udp_messages_enabled"),
+    ("[CFG] auto_peripheral_power=%s\n", "system", "auto_peripheral_power"),
+    ("[CFG] peripheral_idle_timeout_ms=%lu\n", "system", "peripheral_idle_timeout_ms"),
+    ("[CFG] peripheral_power_on_settle_ms=%lu\n", "system", "peripheral_power_on_settle_ms"),
+    ("[CFG] === espnow ===", None, ""),
+    ("[CFG] espnow_enabled=%s\n", "system", "espnow_enabled"),
+    ("[CFG] espnow_channel=%u\n", "system", "espnow_channel"),
+    ("[CFG] device_id=%s\n", "system", "device_id"),
+    ("[CFG] pairing_key=%s\n", "system", "pairing_key"),
+    ("[CFG] === arena ===", None, ""),
+    ("[CFG] width_mm=%.1f\n", "arena", "width_mm"),
+    ("[CFG] height_mm=%.1f\n", "arena", "height_mm"),
+    ("[CFG] tag_center_from_corner_mm=%.1f\n", "arena", "tag_center_from_corner_mm"),
+    ("[CFG] tag_size_mm=%.1f\n", "arena", "tag_size_mm"),
+)
+"""The `list` block (main.cpp:847-893): format, section attribute and field of each line."""
+
+
+def shell_line(kind: str, *args: object) -> str:
+    """One of the shell's lines, formatted (without its line ending)."""
+    return c_format(SHELL_LINES[kind], *args).rstrip("\n")
 
 
 class ShellCommandKind(Enum):
@@ -119,30 +226,27 @@ def apply_set(cfg: AppConfig, key: str, value: str) -> SetResult:
 def format_config_list(cfg: AppConfig) -> list[str]:
     """Lines for `list`: every key, passwords in clear, pairing_key only as set/unset."""
     out = []
-    for section in SECTIONS:
-        out.append(f"[{section.name}]")
-        values = getattr(cfg, section.attr)
-        for spec in section.keys:
-            value = getattr(values, spec.field)
-            shown = ("set" if value else "unset") if spec.key == "pairing_key" \
-                else format_value(spec, value)
-            out.append(f"  {spec.key}={shown}")
+    for fmt, attr, fld in LIST_LINES:
+        if attr is None:
+            out.append(fmt)
+            continue
+        value = getattr(getattr(cfg, attr), fld)
+        if fld == "pairing_key":
+            value = "(set, hidden)" if value else "(unset)"
+        elif isinstance(value, bool):
+            value = "1" if value else "0"
+        out.append(c_format(fmt, value).rstrip("\n"))
     return out
 
 
 def help_lines() -> list[str]:
-    """Lines for `help`: the commands and the settable keys."""
-    out = ["Commands: list | save | reload | key=value | espnow_init | regenerate_key | "
-           "espnow_off | flash | camera_on | camera_off | temp | help"]
-    for section in SECTIONS:
-        keys = " ".join(s.key for s in section.keys if s.serial_settable)
-        out.append(f"  {section.name}: {keys}")
-    return out
+    """Lines for `help`."""
+    return list(HELP_LINES)
 
 
 def random_hex16(rng: random.Random) -> str:
-    """16 upper-case hex digits (8 random bytes)."""
-    return "".join(f"{rng.getrandbits(8):02X}" for _ in range(8))
+    """16 lower-case hex digits (8 random bytes), as ESPNOW_INIT prints them."""
+    return "".join(f"{rng.getrandbits(8):02x}" for _ in range(8))
 
 
 def espnow_provision(cfg: AppConfig, rng: random.Random, enable: bool) -> tuple[str, str]:
@@ -162,5 +266,5 @@ def espnow_off(cfg: AppConfig) -> None:
 
 def provisioning_line(device_id: str, key: str, mac: bytes, channel: int,
                       fw: int = FW_VERSION) -> str:
-    """The line `espnow_init` prints: ESPNOW_INIT id=.. key=.. mac=.. ch=.. fw=.."""
-    return f"ESPNOW_INIT id={device_id} key={key} mac={mac.hex().upper()} ch={channel} fw={fw}"
+    """The line `espnow_init` prints: ESPNOW_INIT id=.. key=.. mac=(12 lower hex) ch=.. fw=.."""
+    return shell_line("espnow_init_line", device_id, key, mac.hex(), channel, fw)

@@ -3,7 +3,7 @@
 svc-motion-odom.md section 1 (firmware main/lib/drivers/BMI270Driver.cpp), defects included:
 a rejected gyro spike returns true without writing the output (the caller publishes its
 pre-initialised 0), a gap > 50 ms is not integrated, rotations below ~0.83 dps vanish in the
-bias estimator's dead zone, the range/NaN guard can never fire.
+bias estimator's dead zone, the range/NaN guard on gx, gy and gz can never fire.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from typing import Any
 
 from emu.arduino import Serial, Wire, delay, micros
 from services.drivers.sparkfun_bmi270 import BMI270
+from services.util.c_printf import serial_printf
 
 BMI270_ADDR = 0x68
 REG_PWR_CONF = 0x7C
@@ -30,6 +31,7 @@ MAX_DT_S = 0.05
 IIR_A = 0.70
 TIER1_DPS, TIER2_DPS = 0.25, 0.60
 GAIN1, GAIN2 = 1.0 / 6000.0, 1.0 / 12000.0
+GYRO_MAX_DPS = 2000.0
 
 
 def _set_out(ref: Any, value: float) -> None:
@@ -72,11 +74,12 @@ class BMI270Driver:
     def begin(self) -> bool:
         """Library init (5 s lock), PWR_CTRL = 0x0E, 2 ms, 300-sample bias calibration."""
         if not self._lock(LOCK_INIT_MS):
+            Serial.println("[BMI270] beginI2C lock timeout")
             return False
         rc = self.imu.begin_i2c(self.addr, self.wire)
         self._unlock()
         if rc != 0:
-            Serial.println(f"[BMI270] init failed ({rc})")
+            serial_printf("[BMI270] beginI2C failed rc=%d addr=0x%02X\n", rc, self.addr)
             return False
         self.write_reg(REG_PWR_CTRL, PWR_CTRL_ACC_GYR_TEMP)      # result ignored
         delay(2)
@@ -90,15 +93,18 @@ class BMI270Driver:
         if good >= BOOT_CAL_N // 4:
             self.bias_z = s / good
         else:
-            Serial.println(f"[BMI270] bias calibration: only {good} still samples")
+            Serial.println("[BMI270] WARN: motion during calibration, bias unchanged")
         self.filt = 0.0
         self.yaw_int = 0.0
         self.last_us = micros()
         self.started = True
+        serial_printf("[BMI270] init OK addr=0x%02X biasZ=%.5f dps\n", self.addr, self.bias_z)
         return True
 
     def sleep(self) -> bool:
-        """PWR_CONF 0x00, 1 ms, PWR_CTRL 0x00, 2 ms, PWR_CONF 0x02, 1 ms (config mode)."""
+        """PWR_CONF 0x00, 1 ms, PWR_CTRL 0x00, 2 ms, PWR_CONF 0x02, 1 ms; true if not started."""
+        if not self.started:
+            return True
         ok = self.write_reg(REG_PWR_CONF, 0x00)
         delay(1)
         ok = self.write_reg(REG_PWR_CTRL, 0x00) and ok
@@ -107,10 +113,15 @@ class BMI270Driver:
         delay(1)
         if ok:
             self.started = False
+            Serial.println("[BMI270] sleep OK")
+        else:
+            Serial.println("[BMI270] sleep FAILED")
         return ok
 
     def recalibrate_bias(self) -> bool:
-        """200 raw samples 4 ms apart; needs 50 with |gz| < 2 dps."""
+        """200 raw samples 4 ms apart; needs 50 with |gz| < 2 dps; false if not started."""
+        if not self.started:
+            return False
         s = 0.0
         good = 0
         for _ in range(RECAL_N):
@@ -123,6 +134,7 @@ class BMI270Driver:
         self.bias_z = s / good
         self.filt = 0.0
         self.prev_valid = False
+        serial_printf("[BMI270] bias recal: %.5f dps (n=%d)\n", self.bias_z, good)
         return True
 
     # ---- samples ----------------------------------------------------------------------------
@@ -137,9 +149,10 @@ class BMI270Driver:
         d = self.imu.data
         self.gx, self.gy, self.gz = d.gyroX, d.gyroY, d.gyroZ
         self.ax, self.ay = d.accelX, d.accelY
-        if not (math.isfinite(self.gz) and abs(self.gz) <= 2000.0):
+        gx, gy, gz = self.gx, self.gy, self.gz
+        if not (math.isfinite(gx) and math.isfinite(gy) and math.isfinite(gz)):
             return False
-        return True
+        return abs(gx) <= GYRO_MAX_DPS and abs(gy) <= GYRO_MAX_DPS and abs(gz) <= GYRO_MAX_DPS
 
     def read_yaw_deg(self, out: Any) -> bool:
         """Integrate gz into yaw degrees in [0, 360); writes out[0] (or out.value) on success."""

@@ -1,10 +1,11 @@
 """LidarLib: the firmware's VL53L5CX wrapper (svc-lidar-pose.md section 2, LidarLib.cpp).
 
-begin: presence probe (5 tries, 10 ms apart), SparkFun begin (3 tries, 60 ms after each
-failure, new objects each time), 8x8, 100 ms, resolution read-back must be 64, 15 Hz (a
-rejection is only logged), row. get_grid polls data-ready every 1 ms up to a timeout, reads the
-block and keeps distance where the target status is 5 or 9, else 0. The caller holds the I2C
-mutex throughout (LidarService).
+begin: presence probe (5 tries, 10 ms after each failure, the 5th too), SparkFun begin (3 tries,
+60 ms after each failure, new objects each time), 8x8, 100 ms, resolution read-back must be 64,
+15 Hz (a rejection is only logged), row. Serial lines as serial-log.md lists them (the three
+``ll_log`` lines only while ``LL_DEBUG`` is on, as by default). get_grid polls data-ready
+every 1 ms up to a timeout, reads the block and keeps distance where the target status is 5
+or 9, else 0. The caller holds the I2C mutex throughout (LidarService).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 from emu.arduino import Serial, Wire, delay, millis
 from services.drivers.sparkfun_vl53l5cx import SparkFun_VL53L5CX
 from services.drivers.vl53l5cx_uld import VL53L5CX_ResultsData
+from services.util.c_printf import serial_printf
 
 LIDAR_ADDR = 0x29
 PROBE_TRIES = 5
@@ -25,6 +27,13 @@ BEGIN_RETRY_MS = 60
 SETTLE_MS = 100
 ZONES = 64
 VALID_STATUS = (5, 9)
+LL_DEBUG = 1  # LidarLib.cpp:3-6: on unless defined at build time
+
+
+def ll_log(s: str) -> None:
+    """LidarLib's debug print (a Serial.println while LL_DEBUG is non-zero)."""
+    if LL_DEBUG:
+        Serial.println(s)
 
 
 @dataclass
@@ -61,44 +70,49 @@ class LidarLib:
     def begin(self, wire: Any = Wire) -> bool:
         """Probe, SparkFun begin with retries, 8x8, read-back, 15 Hz, row."""
         self._wire = wire
-        found = False
-        for i in range(PROBE_TRIES):
+        seen = False
+        for _ in range(PROBE_TRIES):
             wire.beginTransmission(self._addr)
-            if wire.endTransmission() == 0:
-                found = True
+            seen = wire.endTransmission() == 0
+            if seen:
                 break
-            if i < PROBE_TRIES - 1:
-                delay(PROBE_GAP_MS)
-        if not found:
-            Serial.println("[Lidar] VL53L5CX not found at 0x29")
+            delay(PROBE_GAP_MS)  # also after the 5th failure
+        if not seen:
+            ll_log("[LidarLib] probe 0x29 failed")
             return False
         ok = False
         for _ in range(BEGIN_TRIES):
             self._sensor = SparkFun_VL53L5CX()
-            if self._sensor.begin(self._addr, wire):
-                ok = True
+            ok = self._sensor.begin(self._addr, wire)
+            if ok:
                 break
-            Serial.println("[Lidar] sensor begin failed, retrying")
             delay(BEGIN_RETRY_MS)
         if not ok:
+            ll_log("[LidarLib] _tof.begin() failed")
             return False
-        if not self._sensor.set_resolution(ZONES):
-            Serial.println("[Lidar] setResolution(64) failed")
+        s = self._sensor
+        if not s.set_resolution(ZONES):
+            ll_log("[LidarLib] setResolution(64) FAILED \u2014 check sensor FW / I2C")
             return False
         delay(SETTLE_MS)
-        if self._sensor.get_resolution() != ZONES:
-            Serial.println("[Lidar] resolution read-back is not 64")
+        res = s.get_resolution() & 0xFF
+        serial_printf("[LidarLib] resolution after set: %d (%s)\r\n", res,
+                      "8x8 OK" if res == ZONES else "STILL 4x4 \u2014 setResolution ignored!")
+        if res != ZONES:
             return False
-        self.set_ranging_frequency(self._hz)
+        if not s.set_ranging_frequency(self._hz):
+            serial_printf("[LidarLib] setRangingFrequency(%d) rejected \u2014 sensor max may be "
+                          "lower\r\n", self._hz)
         self.set_row(self._row)
+        serial_printf("[LidarLib] begin ok \u2014 8x8 mode, %d Hz\r\n", self._hz)
         return True
 
     def set_ranging_frequency(self, hz: int) -> bool:
         """Store hz and ask the sensor; a rejection is only logged."""
-        self._hz = hz
-        ok = self._sensor is not None and self._sensor.set_ranging_frequency(hz)
+        self._hz = hz & 0xFF
+        ok = self._sensor is not None and self._sensor.set_ranging_frequency(self._hz)
         if not ok:
-            Serial.println(f"[Lidar] ranging frequency {hz} Hz rejected")
+            serial_printf("[LidarLib] setRangingFrequency(%d) rejected by sensor\r\n", self._hz)
         return ok
 
     def set_row(self, r: int) -> None:

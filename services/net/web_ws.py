@@ -3,8 +3,9 @@
 Incoming events run in the `async_tcp` task (core 1, priority 10) that `begin()` starts through
 ``emu.net.robot_net().start_server``: connect/disconnect keep the client counter and call the
 chime callbacks on 0 -> 1 and 1 -> 0; binary frames are decoded with ws_codec (only 11-byte
-0x4242 control and 18-byte 0x5658/0x7678 vectors act, the seed's 0x5643 too); text frames are
-dispatched as a decoded TextCommand. Binary sends take ``sendMtx_`` with a 20 ms timeout and drop
+0x4242 control and 18-byte 0x5658/0x7678 vectors act, the seed's 0x5643 too); a text frame with
+a motion-vector key goes to the same vector callback as a binary vector, any other text frame
+is dispatched as a decoded TextCommand. Binary sends take ``sendMtx_`` with a 20 ms timeout and drop
 the packet on a timeout; text sends take no lock; every send returns at once with no client.
 The callbacks (std::function) and the counters are plain shared data in the firmware (H15, H8):
 all instrumented.
@@ -33,15 +34,24 @@ from services.net.ws_codec import (
     ControlFrame,
     Rejected,
     TextCommand,
+    TextVector,
     VectorFrame,
     decode_incoming,
     encode_pose,
 )
+from services.net.ws_packets import MapDeltaPacket, MapFullPacket, MapHeader, SnapshotPacket
+from services.util.c_printf import serial_printf
 
 SEND_LOCK_MS = 20
 CLEANUP_MS = 5000
 WS_PATH = "/ws"
 WEB_PORT = 80
+AP_CLIENT_NET = "192.168.4."  # emulation: soft-AP clients get 192.168.4.(1 + client id)
+
+
+def client_ip(client: int) -> str:
+    """The remote address the emulated network gives a client."""
+    return f"{AP_CLIENT_NET}{1 + int(client) % 254}"
 
 ControlCb = Callable[[int, float], None]
 VectorCb = Callable[[float, float, float], None]
@@ -74,7 +84,8 @@ class WebWS:
     on_connect_ = shared_field(None, name="WebWS.onConnect_")
     on_disconnect_ = shared_field(None, name="WebWS.onDisconnect_")
 
-    def __init__(self) -> None:
+    def __init__(self, pad_ambiguous: bool = False) -> None:
+        self.pad_ambiguous = pad_ambiguous  # fix h24: pad 20/44/76-byte snapshot/map packets
         self.send_mtx_: Any = None
         self.started = False
         self.last_cleanup_ms_: Shared[int] = Shared("WebWS.poll.lastCleanupMs", 0)  # static
@@ -124,20 +135,24 @@ class WebWS:
             self._cleanup()
             n = self.clients_ + 1
             self.clients_ = n
+            serial_printf("[WS] CONNECT id=%lu ip=%s t=%lu clients=%u\n", client,
+                          client_ip(client), millis(), n)
             cb = self.on_connect_
             if n == 1 and cb is not None:
                 cb()
         elif kind == "disconnect":
             cost("ws.event")
             n = self.clients_
+            was = n
             if n > 0:
                 n -= 1
                 self.clients_ = n
-                if n == 0:
-                    self.last_disconnect_ms_ = millis()
-                    cb = self.on_disconnect_
-                    if cb is not None:
-                        cb()
+            serial_printf("[WS] DISCONNECT id=%lu t=%lu clients=%u\n", client, millis(), n)
+            if was > 0 and n == 0:
+                self.last_disconnect_ms_ = millis()
+                cb = self.on_disconnect_
+                if cb is not None:
+                    cb()
         elif kind == "data":
             self._on_data(data)
 
@@ -153,8 +168,8 @@ class WebWS:
             cb = self.on_control_
             if cb is not None:
                 cb(msg.dir, msg.speed)
-        elif isinstance(msg, VectorFrame):
-            st.rx_vector += 1
+        elif isinstance(msg, VectorFrame | TextVector):
+            st.rx_vector += 1  # a text vector goes through the same callback (WebWS.cpp)
             cb = self.on_motion_vec_
             if cb is not None:
                 cb(msg.longitudinal, msg.lateral, msg.rotational)
@@ -210,5 +225,19 @@ class WebWS:
         return True
 
     def send_pose(self, seq: int, t_ms: int, x_mm: float, y_mm: float, yaw_rad: float) -> bool:
-        """The 20-byte pose (yaw in degrees within +-180)."""
+        """The 20-byte pose (yaw in degrees, rad2deg of the PoseBus yaw)."""
         return self.send_binary(encode_pose(seq, t_ms, x_mm, y_mm, yaw_rad))
+
+    def send_snapshot(self, seq: int, t_ms: int, tag_id: int, jpeg: bytes) -> bool:
+        """sendSnapshot: nothing for an empty JPEG; a 20/44/76-byte one unpadded (H24)."""
+        data = SnapshotPacket(seq, t_ms, tag_id, jpeg).pack(self.pad_ambiguous)
+        return data is not None and self.send_binary(data)
+
+    def send_map_full(self, header: MapHeader, cells: bytes) -> bool:
+        """sendOccupancyMapFull: 33 + nx*ny bytes (H24: a 1x11 map is 44)."""
+        return self.send_binary(MapFullPacket(header, cells).pack(self.pad_ambiguous))
+
+    def send_map_delta(self, header: MapHeader, changes: tuple[tuple[int, int, int], ...]) -> bool:
+        """sendOccupancyMapDelta: nothing without changes (H24: 3 changes make 44 bytes)."""
+        data = MapDeltaPacket(header, changes).pack(self.pad_ambiguous)
+        return data is not None and self.send_binary(data)

@@ -4,8 +4,8 @@
 returns a typed command or a typed `Rejected` and never raises. Binary: only 11 bytes with magic
 0x4242 and 18 bytes with 0x5658/0x7678 (and the seed's 0x5643) are acted on. Frames that are
 not whole unfragmented messages are ignored; a split frame is decoded from its first piece only.
-Commands arriving while a sleep entry is in progress must be dropped by the caller, except a
-`TextVector` (the text handler applies vectors before its sleep check).
+Commands arriving while a sleep entry is in progress must be dropped by the caller; a
+`TextVector` goes to the same vector callback as a binary vector, with its sleep-entry guard.
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ def encode_vector(seq: int, longitudinal: float, lateral: float, rotational: flo
 
 
 def encode_pose(seq: int, t_ms: int, x_mm: float, y_mm: float, yaw_rad: float) -> bytes:
-    """The telemetry pose packet from a PoseBus pose (yaw converted to degrees within +-180)."""
+    """The telemetry pose packet from a PoseBus pose (yaw rad2deg: [0, 360) from odom)."""
     return PosePacket(seq, t_ms, x_mm, y_mm, pose_yaw_deg(yaw_rad)).pack()
 
 

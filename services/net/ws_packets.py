@@ -28,7 +28,9 @@ FIRMWARE_VECTOR_MAGICS = frozenset({MAGIC_VECTOR_XV, MAGIC_VECTOR_LOWER_XV})
 VECTOR_MAGICS = FIRMWARE_VECTOR_MAGICS | {MAGIC_VECTOR_SEED}
 
 AMBIGUOUS_LENGTHS = frozenset({20, 44, 76})
-"""Lengths clients classify by length alone (pose, legacy LiDAR); nothing else may use them."""
+"""Lengths clients classify by length alone (pose, legacy LiDAR). The firmware's other helpers
+can produce them (a 5-byte snapshot is 20 bytes, a 3-cell map delta 44): hazard H24, padded
+only with the fix option ``h24``."""
 
 MAX_APRILTAG_HITS = 4
 MAX_SCAN3D_POINTS = 32
@@ -102,7 +104,7 @@ def i32(v: int) -> int:
 
 
 def pad_if_ambiguous(data: bytes, pad: bool = True) -> bytes:
-    """Append one zero byte if the length would be read as a pose or legacy LiDAR packet."""
+    """Fix h24: append one zero byte if the length would be read as a pose or LiDAR packet."""
     return data + b"\x00" if pad and len(data) in AMBIGUOUS_LENGTHS else data
 
 
@@ -136,15 +138,12 @@ def _items(frame: bytes, layout: Layout, n: int) -> tuple[tuple, ...] | Rejected
 
 
 def pose_yaw_deg(yaw_rad: float) -> float:
-    """PoseBus yaw (rad, [0, 2pi)) to the pose packet's degrees within +-180."""
-    deg = f32(yaw_rad * 180.0 / math.pi)
-    if math.isfinite(deg):
-        deg = f32(math.fmod(deg, 360.0))
-        if deg > 180.0:
-            deg = f32(deg - 360.0)
-        elif deg < -180.0:
-            deg = f32(deg + 360.0)
-    return deg
+    """PoseBus yaw (rad) to the pose packet's degrees: rad2deg, no wrap (WiFiService.cpp:224).
+
+    OdomService publishes yaw in [0, 2pi), so the packet carries [0, 360); protocol-ws.md
+    section 2.1 says "within +-180", which the firmware does not do.
+    """
+    return f32(yaw_rad * 180.0 / math.pi)
 
 
 @dataclass(frozen=True)
@@ -288,8 +287,8 @@ class SnapshotPacket:
     tag_id: int
     jpeg: bytes
 
-    def pack(self, pad_ambiguous: bool = True) -> bytes | None:
-        """The packet; None for an empty JPEG; padded if it would be 20/44/76 bytes long."""
+    def pack(self, pad_ambiguous: bool = False) -> bytes | None:
+        """The packet; None for an empty JPEG; sent unpadded as the firmware does (fix h24 pads)."""
         if not self.jpeg:
             return None
         head = SNAPSHOT.header.pack(MAGIC_SNAPSHOT, u32(self.seq), u32(self.t_ms),
@@ -338,8 +337,8 @@ class MapFullPacket:
     header: MapHeader
     cells: bytes
 
-    def pack(self, pad_ambiguous: bool = True) -> bytes:
-        """The packet; cells must be exactly nx*ny values 0..100."""
+    def pack(self, pad_ambiguous: bool = False) -> bytes:
+        """The packet; cells must be exactly nx*ny values 0..100 (fix h24 pads a 20/44/76)."""
         h = self.header
         if len(self.cells) != u8(h.nx) * u8(h.ny):
             raise ValueError("map cells must number nx * ny")
@@ -366,8 +365,8 @@ class MapDeltaPacket:
     header: MapHeader
     changes: tuple[tuple[int, int, int], ...]
 
-    def pack(self, pad_ambiguous: bool = True) -> bytes | None:
-        """The packet; None when there is no change; padded if it would be 44 bytes (n = 3)."""
+    def pack(self, pad_ambiguous: bool = False) -> bytes | None:
+        """The packet; None when there is no change; a 3-cell delta is 44 bytes (fix h24 pads)."""
         if not self.changes:
             return None
         if len(self.changes) > 0xFFFF:
@@ -404,6 +403,20 @@ _BY_MAGIC: tuple[tuple[int, int, type], ...] = (
     (MAP_DELTA.header.size, MAGIC_MAP_DELTA, MapDeltaPacket),
     (SNAPSHOT.header.size, MAGIC_SNAPSHOT, SnapshotPacket),
 )
+
+
+def decode_web_ui_binary(frame: bytes) -> PosePacket | LidarPacket | Rejected | None:
+    """How software/web-ui reads a binary message: by length alone (protocol-ws.md 8.1).
+
+    20 bytes -> pose, exactly 44 or 76 -> legacy LiDAR, anything else ignored (None). A packet
+    of another kind with one of these lengths is misread (hazard H24).
+    """
+    frame = bytes(frame)
+    if len(frame) == POSE.header.size:
+        return PosePacket.unpack(frame)
+    if len(frame) in LIDAR_LENGTHS:
+        return LidarPacket.unpack(frame)
+    return None
 
 
 def decode_robot_binary(frame: bytes) -> RobotPacket | Rejected:

@@ -23,7 +23,8 @@ def test_run_with_no_arguments_runs_the_default_scenario(capsys):
     for section in ("Boot log (highlights):", "Tasks:", "g_i2cMutex:", "Findings:",
                     "Pose at end:"):
         assert section in out
-    assert "[BugBot] setup done at" in out
+    assert "[BugBot] IP=192.168.4.1  UI: http://192.168.4.1/config" in out  # end of setup()
+    assert "[LidarLib] begin ok" in out
     rows = {line.split()[0]: line.split() for line in out.splitlines()
             if line.startswith("  ") and len(line.split()) == 10}
     assert {"odom", "motion", "lidar", "net_tx", "loopTask", "async_tcp"} <= set(rows)

@@ -49,9 +49,10 @@ def test_fresh_fs_gets_default_files_in_firmware_order(tmp_path):
     svc, fs, log = make(tmp_path)
     cfg, loaded = svc.boot_load()
     assert loaded and cfg == AppConfig()
-    assert log == [f"[Config] {p} missing, written with defaults"
-                   for p in ("/config/wifi.cfg", "/config/motion.cfg", "/config/arena.cfg",
-                             "/config/system.cfg")]
+    # the firmware prints nothing for the default files it writes (serial-log.md, boot line 7)
+    assert log == [f"[CONFIG] Loading {p}" for p in ("/config/wifi.cfg", "/config/motion.cfg",
+                   "/config/system.cfg", "/config/arena.cfg")] + [
+        "[CONFIG] wifi=1 motion=1 system=1 arena=1"]
     defaults = AppConfig()
     for s in SECTIONS:
         assert fs.read_bytes(s.path) == format_section(s, getattr(defaults, s.attr))
@@ -65,7 +66,7 @@ def test_shipped_fixtures_parse_to_expected_structs(tmp_path):
     assert cfg.wifi == WifiRuntimeConfig(wifi_sleep=False)
     assert cfg.motion == MotionRuntimeConfig()
     assert cfg.system == SystemRuntimeConfig(serial_baud=115200)
-    assert log == ["[Config] /config/arena.cfg missing, written with defaults"]
+    assert log[-1] == "[CONFIG] wifi=1 motion=1 system=1 arena=1" and len(log) == 5
     assert svc.warnings == []
     for name in ("wifi.cfg", "motion.cfg", "system.cfg"):  # existing files are never touched
         assert fs.read_bytes(f"/config/{name}") == (FIXTURES / name).read_bytes()
@@ -84,8 +85,14 @@ def test_missing_files_keep_defaults_and_arena_alone_is_not_loaded(tmp_path):
     cfg, loaded = svc.boot_load()
     assert loaded is False  # arena alone does not count as "loaded"
     assert cfg.arena.width_mm == 1.0 and cfg.wifi == WifiRuntimeConfig()
-    assert "[Config] /config/wifi.cfg missing, could not be written" in log
-    assert "[Config] /config/wifi.cfg not found, section wifi keeps its current values" in log
+    assert log[:3] == [f"[CONFIG] Failed to open /config/{n}.cfg for write"
+                       for n in ("wifi", "motion", "system")]
+    assert log[3:] == ["[CONFIG] Missing file: /config/wifi.cfg",
+                       "[CONFIG] Missing file: /config/motion.cfg",
+                       "[CONFIG] Missing file: /config/system.cfg",
+                       "[CONFIG] Loading /config/arena.cfg",
+                       "[CONFIG] wifi=0 motion=0 system=0 arena=1"]
+    assert "[Config] /config/wifi.cfg missing, could not be written" in svc.warnings
 
 
 def test_empty_ssid_forces_station_off(tmp_path):
@@ -103,7 +110,9 @@ def test_corrupt_partition_is_formatted_and_defaults_written(tmp_path):
                         faults=faults)
     cfg, loaded = svc.boot_load()
     assert loaded and cfg.motion.slew_rate == 2.0
-    assert log[0] == "[Config] LittleFS mount failed: partition formatted (all files erased)"
+    assert log[0] == "[CONFIG] Loading /config/wifi.cfg"  # the firmware says nothing of it
+    assert svc.warnings[0] == ("[Config] LittleFS mount failed: partition formatted (all files "
+                               "erased)")
     assert not fs.exists("/config/extra.bin") and fs.exists("/config/arena.cfg")
 
 
@@ -111,9 +120,10 @@ def test_unavailable_fs_gives_defaults_not_loaded(tmp_path):
     svc, _, log = make(tmp_path, faults=FsFaults(partition=FsFault.NO_PARTITION))
     cfg, loaded = svc.boot_load()
     assert (cfg, loaded) == (AppConfig(), False)
-    assert log == ["[Config] LittleFS mount failed and could not be formatted: using defaults, "
-                   "not loaded"]
+    assert log == ["[CONFIG] LittleFS mount failed",
+                   "[CONFIG] LittleFS unavailable, using defaults"]
     assert svc.save_all(cfg) is False
+    assert log[-1] == "[CONFIG] LittleFS mount failed"  # saveAll tries to mount again
 
 
 def test_reload_parses_into_current_values_and_creates_nothing(tmp_path):
@@ -128,7 +138,10 @@ def test_reload_parses_into_current_values_and_creates_nothing(tmp_path):
     assert cfg.motion.heading_kp == f32(0.5) and cfg.motion.slew_rate == f32(7.0)
     assert cfg.arena.width_mm == f32(999.0)
     assert not fs.exists("/config/arena.cfg")
-    assert log == ["[Config] /config/arena.cfg not found, section arena keeps its current values"]
+    assert log == ["[CONFIG] Loading /config/wifi.cfg", "[CONFIG] Loading /config/motion.cfg",
+                   "[CONFIG] Loading /config/system.cfg",
+                   "[CONFIG] Missing file: /config/arena.cfg",
+                   "[CONFIG] wifi=1 motion=1 system=1 arena=0"]
 
 
 def test_save_all_writes_four_files_in_order(tmp_path):
@@ -153,8 +166,9 @@ def test_save_all_stops_at_first_failure(tmp_path):
     assert svc.save_all(cfg) is False
     assert b"hostname=new" in fs.read_bytes("/config/wifi.cfg")
     assert fs.read_bytes("/config/system.cfg") == old_system
-    assert log[-1] == ("[Config] saveAll: cannot write /config/motion.cfg; stopped (later files "
-                       "keep their old content)")
+    assert log[-1] == "[CONFIG] Failed to open /config/motion.cfg for write"  # no "Saved" line
+    assert svc.warnings[-1] == ("[Config] saveAll: cannot write /config/motion.cfg; stopped "
+                                "(later files keep their old content)")
 
 
 def test_power_cut_mid_write_leaves_partial_file_and_defaults(tmp_path):

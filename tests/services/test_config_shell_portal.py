@@ -74,8 +74,13 @@ def test_list_shows_passwords_but_not_the_pairing_key():
     cfg = AppConfig()
     cfg.system.pairing_key = "00112233AABBCCDD"
     lines = format_config_list(cfg)
-    assert "  ap_password=bugbot123" in lines and "  pairing_key=set" in lines
+    assert "[CFG] ap_password=bugbot123" in lines and "[CFG] pairing_key=(set, hidden)" in lines
     assert not any("00112233AABBCCDD" in x for x in lines)
+    assert len(lines) == 47 and lines[0] == "[CFG] === wifi ===" and lines[-1].startswith(
+        "[CFG] tag_size_mm=")
+    assert "[CFG] max_linear_speed=1.000" in lines and "[CFG] heading_kp=0.010000" in lines
+    assert "[CFG] sta_enabled=0" in lines and "[CFG] width_mm=555.0" in lines
+    assert format_config_list(AppConfig())[41] == "[CFG] pairing_key=(unset)"
 
 
 def test_espnow_provisioning():
@@ -87,7 +92,8 @@ def test_espnow_provisioning():
     espnow_off(cfg)
     assert cfg.system.espnow_enabled is False
     line = provisioning_line(dev, key, bytes.fromhex("a0b1c2d3e4f5"), 1)
-    assert line == f"ESPNOW_INIT id={dev} key={key} mac=A0B1C2D3E4F5 ch=1 fw=1"
+    assert line == f"ESPNOW_INIT id={dev} key={key} mac=a0b1c2d3e4f5 ch=1 fw=1"
+    assert dev == dev.lower() and key == key.lower()
 
 
 @pytest.mark.parametrize("text,expected", [

@@ -23,6 +23,7 @@ import pytest
 
 from emu.arduino import feed_serial
 from emu.assembly import HOST_CLIENT, Robot, build_robot
+from services.config.config_shell import HELP_LINES
 from services.fixes import FirmwareFixes
 from services.main import Firmware
 from services.net.ws_codec import decode_outgoing
@@ -113,22 +114,54 @@ def fixed() -> Any:
 # ---------------------------------------------------------------------- boot
 
 
-def test_boot_log_with_virtual_timestamps(faithful: Run) -> None:
+BOOT_LINES = [  # serial-log.md "Default boot", lines 1-33, less the services not ported here
+    "", "[BugBot] setup()", "[BugBot] wake cause=0, sleepSwitch=1 (RUN)",
+    "[BugBot] I2C mutex recreated",
+    "[CONFIG] Loading /config/wifi.cfg", "[CONFIG] Loading /config/motion.cfg",
+    "[CONFIG] Loading /config/system.cfg", "[CONFIG] Loading /config/arena.cfg",
+    "[CONFIG] wifi=1 motion=1 system=1 arena=1", "[CONFIG] ===== Active runtime config =====",
+    "[CONFIG] wifi sta=0 ssid='' ap=1 ap_ssid='bugbot_setup' host=bugbot mdns=1 timeout=15000",
+    "[CONFIG] motion field=1 lin=1.00 rot=1.00 ctrlHz=50 hold=1 slew=1",
+    "[CONFIG] system bootDelay=300 logToSd=0 telemetry=5 ui=10",
+    "[BugBot] usb init: 0", "[BugBot] USB present(raw): NO",  # the scenario has no USB host
+    "[BugBot] Battery estimate: 3.95 V", "[BugBot] system power enabled=1",
+    "[I2C scan] devices at: 0x29 0x40 0x68 0x70",
+    "[WiFi] stop(): before mode=0 status=254", "[WiFi] stop(): after mode=0 status=254",
+    "[WiFi] AP: SSID='bugbot_setup'", "[WiFi] AP up: 192.168.4.1",
+    "[WiFi] TX task started (pose=5 Hz, lidar=5 Hz)",
+    # MidiService, TinyML, CameraAPI and AprilTag are not ported: lines 23-25, 27-29 absent
+    "[BugBot] mDNS ready: http://bugbot.local/config",
+    "[WS] CONNECT id=1 ip=192.168.4.2 t=1189 clients=1",  # the scenario's host joins at once
+    "[Cam] suspended, XCLK LOW", "[BugBot] camera suspended on startup (thermal test)",
+    "[BugBot] IP=192.168.4.1  UI: http://192.168.4.1/config",
+    "[BugBot] mDNS UI: http://bugbot.local/config",
+    "[LidarLib] resolution after set: 64 (8x8 OK)", "[LidarLib] begin ok \u2014 8x8 mode, 15 Hz",
+    "[LidarLib] setRangingFrequency(30) rejected by sensor",
+]
+
+
+def test_boot_log_is_the_firmwares_with_virtual_timestamps(faithful: Run) -> None:
     r = faithful
-    assert r.log[0] == (200.0, "[BugBot] firmware boot #0 (emulated port)")  # 200 ms wait
-    assert r.line_ms("[I2C] started on SDA 5 / SCL 6 at 400 kHz") == pytest.approx(207, abs=0.1)
-    cfg = r.line_ms("[Config] loaded from LittleFS")
-    rail = r.line_ms("[Power] peripheral rail on")
-    assert rail - cfg == pytest.approx(300, abs=0.5)  # boot_delay_ms
-    scan = r.line_ms("[I2C] scan: 0x29 0x40 0x68")
-    assert 5 < scan - rail < 30  # 112 probes under g_i2cMutex
-    ap = r.line_ms("[WiFi] AP 'bugbot_setup' up at 192.168.4.1")
+    assert [line for _, line in r.log[:len(BOOT_LINES)]] == BOOT_LINES
+    assert r.log[0][0] == 200.0  # the 200 ms Serial wait
+    assert r.line_ms("[BugBot] I2C mutex recreated") == pytest.approx(207, abs=0.1)
+    cfg = r.line_ms("[CONFIG] system bootDelay=")
+    usb = r.line_ms("[BugBot] usb init")
+    assert usb - cfg == pytest.approx(300, abs=0.5)  # boot_delay_ms
+    scan = r.line_ms("[I2C scan] devices at:")
+    assert 5 < scan - usb < 30  # 112 probes under g_i2cMutex
+    ap = r.line_ms("[WiFi] AP up: 192.168.4.1")
     assert ap - scan == pytest.approx(650, abs=1)  # stop 5 x 100, +100, AP mode +50
-    done = r.line_ms("[BugBot] setup done")
+    done = r.line_ms("[BugBot] mDNS UI:")
     assert done - ap == pytest.approx(600, abs=15)  # the camera-suspend stall
     assert 1700 < done < 2100  # firmware-tasks.md: loop starts at ~2 s
-    lidar = r.line_ms("[Lidar] VL53L5CX ranging 8x8")
+    lidar = r.line_ms("[LidarLib] begin ok")
     assert 2.0 < (lidar - 300 - scan) / 1000 < 4.0  # bring-up at +300 ms, held ~3 s
+    imu = r.line_ms("[BMI270] init OK addr=0x68 biasZ=")
+    assert r.line_ms("[Odom] BMI270 init OK") == imu > lidar
+    pwr = [(t, line) for t, line in r.log if line.startswith("[PWR] ")]
+    assert [round(t / 1000) for t, _ in pwr] == [20]  # first at uptime > 20 s
+    assert pwr[0][1] == "[PWR] usbRaw=0 usb=0 sleepRaw=1 enabled=1 ws=1 bat=3.95"
 
 
 def test_task_creation_order_cores_priorities(faithful: Run) -> None:
@@ -146,13 +179,13 @@ def test_task_creation_order_cores_priorities(faithful: Run) -> None:
            for _, t in faithful.watch.created if t.name in {s[0] for s in spec}]
     assert got == spec
     times = {t.name: ns / 1e6 for ns, t in faithful.watch.created}
-    scan = faithful.line_ms("[I2C] scan")
+    scan = faithful.line_ms("[I2C scan]")
     assert times["odom"] == times["motion"] == times["lidar"] == pytest.approx(scan, abs=0.1)
 
 
 def test_odom_every_5_ms(faithful: Run, fixed: Run) -> None:
-    ready_f = faithful.line_ms("[Odom] BMI270 ready")
-    ready_h2 = fixed.line_ms("[Odom] BMI270 ready")
+    ready_f = faithful.line_ms("[Odom] BMI270 init OK")
+    ready_h2 = fixed.line_ms("[Odom] BMI270 init OK")
     assert ready_h2 < 4000  # 500 ms + lidar-free init + ~1.55 s bias calibration
     p = [t / 1e6 for t in fixed.fw.odom.stats.publish_ns if t > 8e9]
     gaps = [b - a for a, b in zip(p, p[1:], strict=False)]
@@ -208,10 +241,10 @@ def test_h2_faithful_tof_task_holds_the_bus(faithful: Run) -> None:
     w = faithful.watch
     init = w.hold_ms("lidar")[0]
     assert init > 2000  # the VL53L5CX bring-up in one hold
-    frames = w.hold_ms("lidar", after_ns=int(faithful.line_ms("ranging 8x8") * 1e6))
+    frames = w.hold_ms("lidar", after_ns=int(faithful.line_ms("[LidarLib] begin ok") * 1e6))
     assert statistics.median(frames) > 30 and max(frames) > 45  # tens of ms per frame
     assert w.failures("motion") >= 20  # motion's 50 ms waits lost (output skipped, H3)
-    ready = faithful.line_ms("[Odom] BMI270 ready")
+    ready = faithful.line_ms("[Odom] BMI270 init OK")
     assert w.failures("odom", before_ns=int(ready * 1e6)) >= 10  # bias samples lost
     assert ready > 10_000  # the 300-sample bias calibration starved: ~1 sample per frame
 
@@ -229,7 +262,7 @@ def test_h2_faithful_gaps_drop_yaw(faithful: Run) -> None:
 def test_h2_fix_gaps_gone(fixed: Run) -> None:
     w = fixed.watch
     assert max(w.hold_ms("lidar")) < 5  # per-transaction locking, bring-up included
-    ready = fixed.line_ms("[Odom] BMI270 ready")
+    ready = fixed.line_ms("[Odom] BMI270 init OK")
     assert w.failures("motion", after_ns=int(ready * 1e6)) == 0
     assert w.failures("odom", after_ns=int(ready * 1e6)) == 0
     gaps = [g for a, g in zip(fixed.fw.odom.stats.publish_ns, fixed.fw.odom.stats.gaps_ms(),
@@ -280,9 +313,11 @@ def test_serial_shell_sets_and_saves() -> None:
         robot.run(until_ms=2600)
         fw = robot.app.firmware
         log = robot.kernel.log
-        assert any(line.startswith("Commands: list | save") for line in log)
-        assert any("Set motion.teleop_timeout_ms=250" in line for line in log)
-        assert any("Unknown command: bogus" in line for line in log)
+        at = log.index("[CFG] Commands:")
+        assert log[at:at + 23] == list(HELP_LINES)
+        at = log.index("[CONFIG] Saved all config files to LittleFS", at)
+        assert log[at + 1:at + 3] == ["[CFG] OK: teleop_timeout_ms = 250  (saved)",
+                                      "[CFG] Unknown command: bogus  (type 'help')"]
         assert fw.runtime_cfg.motion.teleop_timeout_ms == 250
         assert fw.motion.cfg_.cell("teleop_timeout_ms").peek() == 250
         text = (robot.fs_root / "config" / "motion.cfg").read_text()

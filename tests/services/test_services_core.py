@@ -302,6 +302,5 @@ def test_i2c_start_recovers_a_stuck_bus() -> None:
     scl = k.pins.history[6]
     rises = [t for t, level in scl if level == 1]
     assert [b - a for a, b in zip(rises, rises[1:], strict=False)][:4] == [10_000] * 4
-    assert any("bus recovery: 5 SCL clocks" in line for line in k.log)
-    assert any("400 kHz, timeout 100 ms" in line for line in k.log)
+    assert k.log == ["[BugBot] I2C mutex recreated"]  # the recovery itself prints nothing
     assert k.now_ns >= 2_000_000  # end / 2 ms / begin

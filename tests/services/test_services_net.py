@@ -26,7 +26,14 @@ from services.core.odometry_lib import Pose2D
 from services.core.pose_bus import PoseBus
 from services.net.web_ws import WebWS
 from services.net.ws_codec import decode_outgoing, encode_control, encode_vector
-from services.net.ws_packets import MAGIC_VECTOR_LOWER_XV, MAGIC_VECTOR_SEED, PosePacket
+from services.net.ws_packets import (
+    MAGIC_VECTOR_LOWER_XV,
+    MAGIC_VECTOR_SEED,
+    LidarPacket,
+    MapHeader,
+    PosePacket,
+    decode_web_ui_binary,
+)
 from services.net.ws_text import BatteryText
 from services.wifi_service import WiFiService
 
@@ -61,13 +68,14 @@ class Net:
 
 def run_net(until_ms: float, *, telemetry_hz: int = 5, ap_pass: str = "bugbot123",
             extra: Callable[[Net], None] | None = None,
-            host: Callable[[NetEndpoint], None] | None = None) -> Net:
+            host: Callable[[NetEndpoint], None] | None = None, sleeping: bool = False) -> Net:
     """Boot a firmware fragment: pose bus, power, WebWS and WiFiService.start_with_telemetry."""
     k = Kernel(seed=0)
     net = NetEndpoint(k)
     net.auto_connect.append(1)
     k.hw["net"] = net
     n = Net(k, net, WebWS(), WiFiService(), FakeMotion(), PoseBus(), [])
+    n.wifi.sleep_guard = lambda: sleeping  # g_sleepEntryInProgress
     if host is not None:
         host(net)
 
@@ -88,7 +96,7 @@ def run_net(until_ms: float, *, telemetry_hz: int = 5, ap_pass: str = "bugbot123
 def poses(n: Net) -> list[tuple[int, PosePacket]]:
     out = []
     for s in n.net.outbox:
-        if isinstance(s.frame, bytes):
+        if isinstance(s.frame, bytes) and len(s.frame) == 20:
             p = decode_outgoing(s.frame)
             assert isinstance(p, PosePacket)
             out.append((s.t_ns, p))
@@ -102,15 +110,21 @@ def test_wifi_start_timings_and_tasks() -> None:
     tcp, tx = by["async_tcp"], by["net_tx"]
     assert (tcp.affinity, tcp.base_prio, tcp.stack_bytes) == (1, 10, 16384)
     assert (tx.affinity, tx.base_prio, tx.stack_bytes, tx.caps) == (1, 2, 12288, "psram")
-    ap = next(t for t, line in zip(n.k.log_times, n.k.log, strict=True) if "AP 'bugbot_setup' up"
-              in line)
+    ap = next(t for t, line in zip(n.k.log_times, n.k.log, strict=True)
+              if line == "[WiFi] AP up: 192.168.4.1")
     assert ap == 650_000_000  # stop: 5 x 100 ms, +100 ms, AP-only mode +50 ms
     assert n.ws.client_count() == 1
+    assert n.k.log == ["[WiFi] stop(): before mode=0 status=254",
+                       "[WiFi] stop(): after mode=0 status=254",
+                       "[WiFi] AP: SSID='bugbot_setup'", "[WiFi] AP up: 192.168.4.1",
+                       "[WiFi] TX task started (pose=5 Hz, lidar=5 Hz)",
+                       "[WS] CONNECT id=1 ip=192.168.4.2 t=650 clients=1"]
 
 
 def test_wifi_start_fails_with_a_short_ap_password() -> None:
     n = run_net(1000, ap_pass="short")
     assert n.ok == [False]
+    assert n.k.log[-1] == "[WiFi] AP start FAILED"
     assert "async_tcp" not in {t.name for t in n.k.tasks}
     assert "net_tx" not in {t.name for t in n.k.tasks}
 
@@ -204,10 +218,11 @@ def test_incoming_frames_run_in_async_tcp() -> None:
     assert calls == [("control", (1, 0.5)), ("control", (9, 0.5)),
                      ("vector", pytest.approx((0.1, 0.2, 0.3))),
                      ("vector", pytest.approx((0.1, 0.0, 0.0))),
-                     ("vector", pytest.approx((0.0, 0.0, -0.4)))]
+                     ("vector", pytest.approx((0.0, 0.0, -0.4))),
+                     ("vector", pytest.approx((0.5, 0.0, -0.2)))]  # text: the vector callback
     assert {task for _, _, task, _ in n.motion.calls} == {"async_tcp"}
     assert n.ws.stats.rx_rejected == 4
-    assert len(ws_text) == 1  # the text vector (main.cpp's handler drives with it)
+    assert ws_text == []  # a text vector never reaches the text callback
 
 
 def test_connect_and_disconnect_callbacks() -> None:
@@ -223,4 +238,37 @@ def test_connect_and_disconnect_callbacks() -> None:
         n.ws.on_disconnect(lambda: events.append(("disconnect", n.ws.client_count())))
     n = run_net(1100, host=host, extra=extra)
     assert events == [("connect", 1), ("disconnect", 0)]
+    assert [line for line in n.k.log if line.startswith("[WS]")] == [
+        "[WS] CONNECT id=1 ip=192.168.4.2 t=650 clients=1",
+        "[WS] CONNECT id=2 ip=192.168.4.3 t=800 clients=2",
+        "[WS] DISCONNECT id=1 t=900 clients=1", "[WS] DISCONNECT id=2 t=1000 clients=0"]
     assert n.ws.last_disconnect_ms() == 1000
+
+
+@pytest.mark.parametrize("pad", [False, True])
+def test_h24_snapshot_and_map_sends_are_misread_unless_padded(pad: bool) -> None:
+    def extra(n: Net) -> None:
+        n.ws.pad_ambiguous = pad
+        delay(300)
+        n.ws.send_snapshot(1, millis(), 4, b"12345")  # 15 + 5 = 20 bytes
+        hdr = MapHeader(2, millis(), 0.0, 0.0, 0.0, 0, 0, 50, 10, 10)
+        n.ws.send_map_delta(hdr, ((1, 1, 100), (1, 2, 100), (1, 3, 100)))  # 35 + 9 = 44
+    n = run_net(1000, extra=extra)
+    sent = [s.frame for s in n.net.outbox if isinstance(s.frame, bytes)
+            and s.frame[:2] in (b"MI", b"DM")]
+    assert [len(f) for f in sent] == ([21, 45] if pad else [20, 44])
+    read = [decode_web_ui_binary(f) for f in sent]
+    if pad:
+        assert read == [None, None]  # ignored by the length-only client
+    else:
+        assert isinstance(read[0], PosePacket) and isinstance(read[1], LidarPacket)
+
+
+def test_text_vectors_take_the_vector_callback_with_its_sleep_entry_guard() -> None:
+    def host(net: NetEndpoint) -> None:
+        net.inject('{"log":0.5,"lat":0,"rot":-0.2}', 1, at_ms=700)
+        net.inject(encode_vector(1, 0.1, 0.0, 0.0), 1, at_ms=710)
+    awake = run_net(800, host=host)
+    assert [c[0] for c in awake.motion.calls] == ["vector", "vector"]
+    asleep = run_net(800, host=host, sleeping=True)
+    assert asleep.motion.calls == []  # both dropped while a sleep entry is in progress

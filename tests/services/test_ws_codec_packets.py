@@ -20,6 +20,7 @@ from services.net.ws_packets import (
     Scan3DPacket,
     SnapshotPacket,
     decode_robot_binary,
+    decode_web_ui_binary,
     pose_yaw_deg,
 )
 from services.net.ws_text import BatteryText, CalibStatus, decode_robot_text
@@ -43,11 +44,14 @@ def test_pose_vector():
     assert struct.pack("<IIfff", 1, 100, 1.0, -2.0, 90.0) == wire
 
 
-def test_pose_from_bus_wraps_yaw_and_u32_fields():
+def test_pose_from_bus_keeps_yaw_in_0_360_and_wraps_u32_fields():
+    # the firmware sends rad2deg of the PoseBus yaw ([0, 2pi) from odom) with no wrap to +-180
+    # (protocol-ws.md section 2.1 says "within +-180": the spec is wrong there)
     wire = encode_pose(2**32 + 5, 7, 0.0, 0.0, 3.0 * 3.141592653589793 / 2.0)  # 270 deg
     seq, t, _, _, yaw = struct.unpack("<IIfff", wire)
-    assert seq == 5 and t == 7 and yaw == pytest.approx(-90.0, abs=1e-4)
+    assert seq == 5 and t == 7 and yaw == pytest.approx(270.0, abs=1e-4)
     assert pose_yaw_deg(0.1) == pytest.approx(5.729578, abs=1e-5)
+    assert pose_yaw_deg(6.2) == pytest.approx(355.234, abs=1e-3)
 
 
 def test_apriltags_vector():
@@ -133,16 +137,30 @@ def test_map_full_64x64_round_trip():
     (MapFullPacket(_hdr(1, 11), bytes(11)), 44),
     (MapFullPacket(_hdr(1, 43), bytes(43)), 76),
 ])
-def test_ambiguous_lengths_are_padded(pkt, natural):
-    assert len(pkt.pack(pad_ambiguous=False)) == natural
-    padded = pkt.pack()
+def test_ambiguous_lengths_are_sent_unpadded_and_fix_h24_pads(pkt, natural):
+    assert len(pkt.pack()) == natural  # the firmware sends them as they are (hazard H24)
+    padded = pkt.pack(pad_ambiguous=True)
     assert len(padded) == natural + 1 and padded[-1] == 0
     assert decode_robot_binary(padded) == pkt  # clients accept a longer body
+    assert decode_web_ui_binary(padded) is None  # ignored, not misread
+
+
+def test_h24_length_only_client_misreads_unpadded_packets():
+    snap = SnapshotPacket(9, 1234, 3, b"\xff\xd8\x00\xff\xd9").pack()
+    assert len(snap) == 20
+    # software/web-ui (length alone) and the on-board UI (length 20 first) take it for a pose
+    assert isinstance(decode_web_ui_binary(snap), PosePacket)
+    assert isinstance(decode_robot_binary(snap), PosePacket)
+    delta = MapDeltaPacket(_hdr(), ((1, 2, 100),) * 3).pack()
+    assert len(delta) == 44
+    wrong = decode_web_ui_binary(delta)
+    assert isinstance(wrong, LidarPacket)  # a map delta drawn as a LiDAR scan
+    assert isinstance(decode_robot_binary(delta), MapDeltaPacket)  # magic before 44/76
 
 
 def test_unpadded_map_delta_of_44_bytes_reads_as_its_magic_first():
     # the on-board UI checks magics before the 44/76 LiDAR lengths
-    raw = MapDeltaPacket(_hdr(), ((0, 0, 1),) * 3).pack(pad_ambiguous=False)
+    raw = MapDeltaPacket(_hdr(), ((0, 0, 1),) * 3).pack()
     assert isinstance(decode_robot_binary(raw), MapDeltaPacket)
 
 
