@@ -17,8 +17,10 @@ def register(subparsers: Any) -> None:
     """Add the ``explore`` and ``replay`` subcommands."""
     p = subparsers.add_parser("explore", help="run many schedules of a program, minimize a failure",
                               description=__doc__)
-    p.add_argument("program", help="path/to/file.py[:app_main] or package.module:function")
-    p.add_argument("--runs", type=int, default=1000, help="schedules to run (default 1000)")
+    p.add_argument("program", help="path/to/file.py[:app_main], package.module:function, or "
+                   "'robot' (the whole robot: see the robot options)")
+    p.add_argument("--runs", type=int, default=None,
+                   help="schedules to run (default 1000; 100 for the robot)")
     p.add_argument("--strategy", choices=("pct", "random"), default="pct")
     p.add_argument("--depth", type=int, default=2, help="PCT depth (default 2)")
     p.add_argument("--seed", type=int, default=0)
@@ -36,6 +38,23 @@ def register(subparsers: Any) -> None:
     p.add_argument("--out", "-o", default="replay.json", help="replay file to write on failure")
     p.add_argument("--no-minimize", action="store_true")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    g = p.add_argument_group("robot", "explore the whole robot: boot once (nominal) to "
+                             "--after-ms, then each schedule's window in a forked child")
+    g.add_argument("--scenario", help="scenario TOML (default: the built-in one)")
+    g.add_argument("--after-ms", type=float, default=4000.0,
+                   help="virtual time the nominal boot runs before the window (default 4000)")
+    g.add_argument("--window-ms", type=float, default=500.0,
+                   help="virtual time each schedule explores (default 500)")
+    g.add_argument("--fix", action="append", default=[], metavar="NAME",
+                   help="turn a hazard fix option on (repeatable; bugbot-emu run --fix list)")
+    g.add_argument("--robot-seed", type=int, default=None, help="the scenario's seed override")
+    g.add_argument("--rig", metavar="MODULE:FUNCTION",
+                   help="called with the built robot before it boots (a test rig)")
+    g.add_argument("--snapshot", choices=("auto", "fork", "scratch"), default="auto",
+                   help="fork children from one boot per worker (default where available) or "
+                   "run every schedule from scratch")
+    g.add_argument("--timeout-s", type=float, default=600.0,
+                   help="wall-clock limit of one forked schedule (a hung child is killed)")
     p.set_defaults(func=cmd_explore)
 
     r = subparsers.add_parser("replay", help="replay a saved schedule and check it reproduces")
@@ -76,6 +95,10 @@ def cmd_explore(args: argparse.Namespace) -> int:
     from emu.cli import CliError
     from emu.explore import explore, load_callable
     from emu.program import ProgramError, load_program
+    if args.program == "robot":
+        return cmd_explore_robot(args)
+    if args.runs is None:
+        args.runs = 1000
     try:
         app_main = load_program(args.program)
         check = load_callable(args.check) if args.check else None
@@ -103,10 +126,59 @@ def cmd_explore(args: argparse.Namespace) -> int:
     return 1
 
 
+def cmd_explore_robot(args: argparse.Namespace) -> int:
+    """``explore robot``: the robot's schedules, each window forked from one boot per worker."""
+    from emu.cli import CliError
+    from emu.explore import explore, load_callable
+    from emu.program import ProgramError
+    from emu.robot_explore import KNOWN_FINDINGS, RobotTarget, robot_detectors
+    if args.runs is None:
+        args.runs = 100
+    if args.runs < 1:
+        raise CliError(f"--runs must be >= 1, not {args.runs}")
+    if args.jobs < 1:
+        raise CliError(f"--jobs must be >= 1, not {args.jobs}")
+    fixes = [p.strip() for f in args.fix for p in f.split(",") if p.strip()]
+    try:
+        check = load_callable(args.check) if args.check else None
+        rig = load_callable(args.rig) if args.rig else None
+        target = RobotTarget(args.scenario, tuple(fixes), args.robot_seed, args.after_ms,
+                             args.window_ms, check, rig)
+    except (ProgramError, ValueError) as e:
+        raise CliError(str(e)) from e
+    known = {k.name for k in KNOWN_FINDINGS} | {"known"}
+    accept: list[Any] = [a if a in known else Accept.parse(a) for a in args.accept]
+    plain = [a for a in accept if isinstance(a, Accept)]
+    dets = None if args.no_detectors else robot_detectors(disable=args.no, accept=plain)
+    bar = Progress(not args.quiet)
+    try:
+        res = explore(target, runs=args.runs, strategy=args.strategy, depth=args.depth,
+                      seed=args.seed, detectors=dets, accept=accept, fail_on=args.fail_on,
+                      max_delay_us=args.max_delay_us, minimize_failure=not args.no_minimize,
+                      jobs=args.jobs, progress=bar, snapshot=args.snapshot,
+                      timeout_s=args.timeout_s)
+    except ValueError as e:
+        raise CliError(str(e)) from e
+    finally:
+        bar.close()
+    print(res)
+    for w in res.warnings[:10]:
+        print(f"warning: {w}")
+    if not res.failed:
+        return 0
+    if res.replay is None:
+        return 1
+    path = res.replay.save(args.out)
+    print(f"replay: bugbot-emu replay {path}")
+    return 1
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     from emu.cli import CliError
     from emu.explore import Replay
     from emu.program import ProgramError
+    if _is_robot_replay(args.file):
+        return cmd_replay_robot(args)
     try:
         rep = Replay.load(args.file)
     except (OSError, ValueError, KeyError) as e:
@@ -128,6 +200,46 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if recorder is not None:
         _write_trace(recorder, args.trace)
         print(f"trace: {args.trace}")
+    return 0 if run.reproduced else 3
+
+
+def _is_robot_replay(path: str) -> bool:
+    """Whether ``path`` is a robot replay file (its "target" field is "robot")."""
+    import json
+    try:
+        with open(path) as f:
+            d = json.load(f)
+    except (OSError, ValueError):
+        return False  # the program replay loader reports what is wrong with it
+    return isinstance(d, dict) and d.get("target") == "robot"
+
+
+def cmd_replay_robot(args: argparse.Namespace) -> int:
+    """Replay a robot schedule from scratch (boot, window) and check it reproduces."""
+    from emu.cli import CliError
+    from emu.program import ProgramError
+    from emu.robot_explore import RobotReplay
+    if args.program:
+        raise CliError("--program does not apply to a robot replay file")
+    try:
+        rep = RobotReplay.load(args.file)
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise CliError(f"cannot read replay {args.file}: {e}") from e
+    monitors: list[Any] = []
+    recorder = None
+    if args.trace:
+        recorder = _trace_recorder(args.trace)
+        monitors.append(recorder)
+    try:
+        run = rep.run(monitors=monitors, base_dir=os.path.dirname(os.path.abspath(args.file)))
+    except (ProgramError, ValueError) as e:
+        raise CliError(str(e)) from e
+    print(f"robot: scenario {rep.scenario or 'default'}  fixes {','.join(rep.fixes) or 'none'}"
+          f"  window {rep.after_ms:g}+{rep.window_ms:g} ms  choices: {len(rep.log)}")
+    print(run)
+    if recorder is not None:
+        _write_trace(recorder, args.trace)
+        print(f"trace: {args.trace} (the window)")
     return 0 if run.reproduced else 3
 
 

@@ -392,7 +392,7 @@ def explore(app_main: Callable[[], Any], *, runs: int = 1000,
             fail_on: str = "error", max_delay_us: int = DEFAULT_MAX_DELAY_US,
             minimize_failure: bool = True, jobs: int = 1, program: str | None = None,
             progress: Callable[[int, int], None] | None = None,
-            kernel_seed: int | None = None) -> ExploreResult:
+            kernel_seed: int | None = None, **target_options: Any) -> ExploreResult:
     """Run up to ``runs`` schedules of ``app_main``; stop at the first failure and minimize it.
 
     ``detectors``: "default" (:func:`emu.detectors.default_detectors`), a DetectorSet, or None
@@ -400,7 +400,21 @@ def explore(app_main: Callable[[], Any], *, runs: int = 1000,
     ``fail_on`` is the lowest failing severity ("warning", "error", "failure"). ``jobs > 1``
     runs schedules in that many processes (same result as one). ``program`` names the program
     in the replay file when it cannot be derived from ``app_main``.
+
+    ``app_main`` may also be an exploration target with its own ``explore`` method, such as
+    :class:`emu.robot_explore.RobotTarget` (the whole robot: boot once, fork per schedule);
+    the same arguments, and ``target_options`` (e.g. ``snapshot="scratch"``), are passed on.
     """
+    target_explore = getattr(app_main, "explore", None)
+    if target_explore is not None and not inspect.isfunction(app_main):
+        return target_explore(runs=runs, strategy=strategy, depth=depth, seed=seed,
+                              until_ms=until_ms, check=check, detectors=detectors,
+                              accept=accept, fail_on=fail_on, max_delay_us=max_delay_us,
+                              minimize_failure=minimize_failure, jobs=jobs, program=program,
+                              progress=progress, kernel_seed=kernel_seed, **target_options)
+    if target_options:
+        raise TypeError(f"explore() of a program got unexpected arguments "
+                        f"{sorted(target_options)}")
     t0 = time.perf_counter()
     accept = tuple(accept)
     if detectors == "default":

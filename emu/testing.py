@@ -44,7 +44,7 @@ from emu.strategies import DEFAULT_MAX_DELAY_US, PCT, Perturb
 
 __all__ = [
     "Schedule", "ScheduleFailure", "choice_points", "race_runner", "race_settings",
-    "replay_dir", "run_schedule", "schedules",
+    "replay_dir", "robot_schedules", "run_schedule", "schedules",
 ]
 
 _HC = [HealthCheck.too_slow, HealthCheck.data_too_large]
@@ -144,17 +144,34 @@ def schedules(app_main: Callable[[], Any] | None = None, *, until_ms: float | No
 
     Indices range over the nominal run's choice points (measured once per program) unless
     ``max_index`` is given; answers over 1..max_delay_us (clipped per choice). ``pct=True``
-    also draws a PCT seed (shrinking towards none).
+    also draws a PCT seed (shrinking towards none). ``app_main`` may be a target such as
+    :class:`emu.robot_explore.RobotTarget`: indices then range over its window's choice points.
     """
     if max_index is None:
-        max_index = choice_points(app_main, until_ms, max_delay_us=max_delay_us) \
-            if app_main is not None else 500
+        if app_main is not None and hasattr(app_main, "choice_points"):
+            max_index = app_main.choice_points(max_delay_us=max_delay_us)
+        else:
+            max_index = choice_points(app_main, until_ms, max_delay_us=max_delay_us) \
+                if app_main is not None else 500
     entry = st.tuples(st.integers(0, max(0, max_index - 1)), st.integers(1, max_delay_us))
     plans = st.lists(entry, max_size=max_perturbations, unique_by=lambda e: e[0]).map(
         lambda es: tuple(sorted(es)))
     seeds = st.none() | st.integers(0, 2**32 - 1) if pct else st.none()
     return st.builds(Schedule, plans, seeds, st.just(depth), st.just(max_index),
                      st.just(max_delay_us))
+
+
+def robot_schedules(target: Any, *, max_perturbations: int = 2, max_index: int | None = None,
+                    max_delay_us: int = DEFAULT_MAX_DELAY_US, pct: bool = False,
+                    depth: int = 2) -> st.SearchStrategy[Schedule]:
+    """Hypothesis strategy of robot schedules: plans over ``target``'s window (indices from T).
+
+    ``target`` is a :class:`emu.robot_explore.RobotTarget`; its nominal window is measured once
+    per process (from one boot, kept for the test session) to bound the indices."""
+    if not hasattr(target, "choice_points"):
+        raise TypeError(f"robot_schedules() needs a RobotTarget, not {target!r}")
+    return schedules(target, max_perturbations=max_perturbations, max_index=max_index,
+                     max_delay_us=max_delay_us, pct=pct, depth=depth)
 
 
 # ---------------------------------------------------------------------- running
@@ -213,8 +230,13 @@ def run_schedule(app_main: Callable[[], Any], schedule: Schedule, *,
     On failure the plan is first made 1-minimal (``minimize``; at most a few extra runs, and
     only for failing schedules of two or more holds), then the replay is saved as
     ``<replay_dir>/<test name>.json`` (overwritten by each failing example, so after shrinking
-    it holds the minimal one).
+    it holds the minimal one). ``app_main`` may be a :class:`emu.robot_explore.RobotTarget`:
+    the schedule then runs in its window, forked from one boot kept for this process (the
+    exception's ``kernel`` is None: the run was in a child; nothing is minimized).
     """
+    if hasattr(app_main, "run_schedule"):
+        return app_main.run_schedule(schedule, detectors=detectors, accept=accept,
+                                     fail_on=fail_on, replay_dir=replay_dir, name=name)
     accept = tuple(accept)
     if detectors == "default":
         detectors = default_detectors(accept=accept)
