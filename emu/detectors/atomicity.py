@@ -9,11 +9,14 @@ serializability), this detector looks for the unserializable pattern
 
 with a write of O by another actor B. If B's write landed between A's two sections it is lost
 (A writes back a value computed from the stale read): reported as *observed*. If B writes O
-elsewhere in the run, its write can land there under another schedule: reported as
-*predicted*, so the hazard shows on the nominal schedule. One object is the cells sharing a
-name prefix (``PoseBus.pose.x_mm`` and ``PoseBus.pose.yaw_rad`` are ``PoseBus.pose``). Only
-accesses inside portMUX critical sections count (a section is one enter..exit of one mux by
-one actor); "section 2" is the actor's next section on the same mux after a read-only one.
+elsewhere in the run and B can run in A's gap (B is an ISR, runs on the other core or is not
+pinned, has at least A's priority on A's core, or A blocked in the gap), its write can land
+there under another schedule: reported as *predicted*, so the hazard shows on the nominal
+schedule. A lower-priority writer pinned to A's core cannot preempt A, so it is not predicted.
+One object is the cells sharing a name prefix (``PoseBus.pose.x_mm`` and ``PoseBus.pose.yaw_rad``
+are ``PoseBus.pose``). Only accesses inside portMUX critical sections count (a section is one
+enter..exit of one mux by one actor); "section 2" is the actor's next section on the same mux
+after a read-only one.
 """
 
 from __future__ import annotations
@@ -32,6 +35,15 @@ def object_of(cell: Any) -> str:
     name = getattr(cell, "name", None) or repr(cell)
     head, dot, _ = name.rpartition(".")
     return head if dot else name
+
+
+def can_run_in_gap(a: Any, b: Any, a_blocked: bool) -> bool:
+    """Whether actor ``b`` can run between two critical sections of task ``a`` (see above)."""
+    if a_blocked or getattr(b, "is_isr", False) or getattr(a, "is_isr", False):
+        return True
+    if a.affinity is None or b.affinity is None or a.affinity != b.affinity:
+        return True
+    return b.base_prio >= a.base_prio
 
 
 def caller_site(site: str) -> str:
@@ -66,15 +78,23 @@ class Atomicity(Detector):
     name = "atomicity"
     kinds = ("atomicity",)
 
+    def __init__(self, predict: bool = True) -> None:
+        super().__init__()
+        self.predict = predict  # False: report only the interleavings the run showed
+
+    def options(self) -> dict[str, Any]:
+        return {"predict": self.predict}
+
     def reset(self) -> None:
         self.seq = 0
         self.stack: dict[int, list[tuple[Any, Any]]] = {}  # core -> [(actor, mux), ...]
         self.cur: dict[tuple[int, Any], _Section] = {}  # (actor id, mux) -> open section
         self.prev: dict[tuple[int, Any], _Section] = {}  # (actor id, mux) -> last closed one
-        # object -> {actor id: (name, site, seq)} of the last write by each actor
-        self.writers: dict[str, dict[int, tuple[str, str, int]]] = {}
-        # object -> [(actor id, name, mux name, read site, write site, read end seq)]
-        self.splits: dict[str, list[tuple[int, str, str, str, str]]] = {}
+        # object -> {actor id: (actor, (site, caller site), seq)} of each actor's last write
+        self.writers: dict[str, dict[int, tuple[Any, tuple[str, str], int]]] = {}
+        # object -> {(actor id, mux name, read site, write site): (actor, blocked in the gap)}
+        self.splits: dict[str, dict[tuple[int, str, str, str], tuple[Any, bool]]] = {}
+        self.blocked_seq: dict[int, int] = {}  # actor id -> seq of its last block
         self.reported: set[tuple[str, str, str, str]] = set()
 
     # ------------------------------------------------------------------ sections
@@ -107,6 +127,12 @@ class Atomicity(Detector):
             sec.end_seq = self.seq
             self.prev[key] = sec
 
+    def task_state(self, t_ns: int, task: Any, state: str, reason: str | None,
+                   obj: Any) -> None:
+        if state == "blocked":
+            self.seq += 1
+            self.blocked_seq[task.id] = self.seq
+
     # ------------------------------------------------------------------ accesses
 
     def access(self, t_ns: int, actor: Any, cell: Any, write: bool, site: str) -> None:
@@ -126,9 +152,7 @@ class Atomicity(Detector):
 
     def _write(self, actor: Any, obj: str, site: str, top: Any) -> None:
         ws = self.writers.setdefault(obj, {})
-        where = (site, caller_site(site))
-        ws[actor.id] = (actor.name, where, self.seq)
-        site = where[1]
+        ws[actor.id] = (actor, (site, caller_site(site)), self.seq)
         if top is not None and top[0] is actor:
             mux = top[1]
             key = (actor.id, mux)
@@ -139,36 +163,37 @@ class Atomicity(Detector):
                 if prev is not None and obj in prev.reads and obj not in sec.reads \
                         and obj not in prev.writes:
                     mname = getattr(mux, "name", repr(mux))
-                    split = (actor.id, actor.name, mname, prev.reads[obj], site)
-                    lst = self.splits.setdefault(obj, [])
-                    if split not in lst:
-                        lst.append(split)
+                    skey = (actor.id, mname, prev.reads[obj], ws[actor.id][1][1])
+                    blocked = self.blocked_seq.get(actor.id, -1) > prev.end_seq
+                    splits = self.splits.setdefault(obj, {})
+                    old = splits.get(skey)
+                    splits[skey] = (actor, blocked or (old is not None and old[1]))
                     # observed: another actor wrote obj after the read section ended
-                    for aid, (who, (_inner, wsite), wseq) in ws.items():
+                    for aid, (other, (_inner, wsite), wseq) in ws.items():
                         if aid != actor.id and wseq > prev.end_seq:
-                            self._report(obj, split, who, wsite, observed=True)
-                    self._predict(obj)
-                    return
+                            self._report(obj, skey, other.name, wsite, observed=True)
         self._predict(obj)
 
     def _predict(self, obj: str) -> None:
         splits = self.splits.get(obj)
-        if not splits:
+        if not splits or not self.predict:
             return
-        for aid, (who, (_inner, wsite), _seq) in self.writers.get(obj, {}).items():
-            for split in splits:
-                if split[0] != aid:
-                    self._report(obj, split, who, wsite, observed=False)
+        for aid, (other, (_inner, wsite), _seq) in self.writers.get(obj, {}).items():
+            for skey, (a, blocked) in splits.items():
+                if skey[0] != aid and can_run_in_gap(a, other, blocked):
+                    self._report(obj, skey, other.name, wsite, observed=False)
 
-    def _report(self, obj: str, split: tuple[int, str, str, str, str], who: str, wsite: str,
+    def _report(self, obj: str, skey: tuple[int, str, str, str], who: str, wsite: str,
                 observed: bool) -> None:
-        _aid, task, mux, rsite, site = split
+        aid, mux, rsite, site = skey
         key = (obj, rsite, site, who)
         if key in self.reported:
             return
         self.reported.add(key)
+        task = self.splits[obj][skey][0].name
         when = ("wrote it between them, and that write was lost" if observed else
-                "also writes it, and a write landing between them would be lost")
+                "also writes it and can run between them, and a write landing there would be "
+                "lost")
         self.emit("atomicity",
                   f"atomicity violation on '{obj}': '{task}' reads it at {rsite} and writes it "
                   f"back at {site} in two critical sections of '{mux}' (a split "

@@ -2,10 +2,13 @@
 
 PoseService (the EKF, firmware-tasks.md: task "pose", core 1, priority 2, a 20 ms
 xTaskDelayUntil period) is not instantiated in the firmware and not yet ported; these rigs add a
-task that writes PoseBus as it would, so H13 (OdomService's get -> update in two critical
-sections) has the second writer the hazard needs. ``pose_writer_rig`` publishes as PoseService
-does (read PoseBus, overwrite x and y, write it back: get + update); ``atomic_pose_writer_rig``
-writes x and y alone in one critical section (the twin of fix h13).
+task that writes PoseBus, so H13 (a read-modify-write of PoseBus in two critical sections) has
+the second writer the hazard needs. ``pose_writer_rig`` publishes as PoseService does (read
+PoseBus, overwrite x and y, write it back: get + update) from PoseService's core and priority;
+odom (core 1, priority 3) preempts it between the two, and the writer's update puts back a stale
+yaw. ``atomic_pose_writer_rig`` writes x and y alone in one critical section from core 0: that
+write can land between odom's own get and update (H13 as firmware-locking.md states it), and
+with fix h13 (odom's one-section update_yaw) nothing is split any more (the atomic twin).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from services.core.odometry_lib import Pose2D
 from services.main import current_firmware
 
 TASK = ("pose", 4096, 2, 1)  # name, stack, priority, core (PoseService.cpp:6-15)
+ATOMIC_TASK = ("poseXY", 4096, 2, 0)  # the atomic writer: the other core
 PERIOD_MS = 20
 STEP_MM = 1.5  # what the writer adds to x each period (a robot creeping forward)
 
@@ -56,7 +60,7 @@ def _rig(robot: Any, atomic: bool) -> None:
     app = robot.app
 
     def rigged() -> None:
-        name, stack, prio, core = TASK
+        name, stack, prio, core = ATOMIC_TASK if atomic else TASK
         xTaskCreatePinnedToCore(_writer(atomic), name, stack, None, prio, None, core)
         app()
     robot.app = rigged
@@ -68,7 +72,7 @@ def pose_writer_rig(robot: Any) -> None:
 
 
 def atomic_pose_writer_rig(robot: Any) -> None:
-    """Add a writer of x and y in one critical section (no read-modify-write)."""
+    """Add a writer of x and y in one critical section (no read-modify-write), on core 0."""
     _rig(robot, atomic=True)
 
 
