@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from emu.arduino import Wire
-from services.drivers.pwm_servo_driver import Adafruit_PWMServoDriver, lroundf
+from services.drivers.pwm_servo_driver import Adafruit_PWMServoDriver
+from services.util.c_float import constrain, lroundf
 
 MOTOR_BR, MOTOR_FR, MOTOR_BL, MOTOR_FL = 0, 1, 2, 3
 COAST_EPS = 0.02
@@ -44,10 +45,6 @@ class MotionConfig:
     polarity: list[int] = field(default_factory=lambda: [1, 1, 1, 1])
 
 
-def _clamp(v: float, lo: float, hi: float) -> float:
-    return lo if v < lo else hi if v > hi else v
-
-
 class MotionLib:
     """The firmware's motor layer."""
 
@@ -68,12 +65,12 @@ class MotionLib:
         self.pwm.set_pin(ch, 4095 if level else 0)
 
     def _duty(self, ch: int, s01: float) -> None:
-        self.pwm.set_pin(ch, lroundf(4095.0 * _clamp(s01, 0.0, 1.0)))
+        self.pwm.set_pin(ch, lroundf(4095.0 * constrain(s01, 0.0, 1.0)))
 
     def motor_set(self, i: int, dir: int, speed01: float) -> None:
         """IN1, IN2, PWM for motor i: dir > 0 forward, < 0 reverse, 0 coast."""
         m = self.cfg.motors[i]
-        s = _clamp(speed01, 0.0, self.cfg.maxDuty01)
+        s = constrain(speed01, 0.0, self.cfg.maxDuty01)
         d = dir * self.cfg.polarity[i]
         if d > 0:
             self._logic(m.in1, True)
@@ -103,12 +100,12 @@ class MotionLib:
     def drive(self, longitudinal: float, lateral: float, rotational: float,
               cap01: float = 1.0) -> None:
         """Holonomic mix of (L forward, T right, R CCW) into the four motors."""
-        L = _clamp(longitudinal, -1.0, 1.0)
-        T = _clamp(lateral, -1.0, 1.0)
-        R = _clamp(rotational, -1.0, 1.0)
+        L = constrain(longitudinal, -1.0, 1.0)
+        T = constrain(lateral, -1.0, 1.0)
+        R = constrain(rotational, -1.0, 1.0)
         d = (L + T + R, -L + T - R, L - T - R, -L - T + R)
         m = max(1.0, max(abs(x) for x in d))
-        k = min(_clamp(cap01, 0.0, 1.0), self.cfg.maxDuty01) / m
+        k = min(constrain(cap01, 0.0, 1.0), self.cfg.maxDuty01) / m
         for i in range(4):
             if abs(d[i]) < COAST_EPS:
                 self.motor_set(i, 0, 0.0)

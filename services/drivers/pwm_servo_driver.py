@@ -11,10 +11,11 @@ block; set_pin maps 0 -> full OFF, 4095 -> full ON, else (0, v).
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from emu.arduino import Wire, delay
+from services.config.c_numbers import f32
+from services.util.c_float import constrain, to_uint8
 
 PCA9685_MODE1 = 0x00
 PCA9685_MODE2 = 0x01
@@ -139,10 +140,10 @@ class Adafruit_PWMServoDriver:
 
     def set_pwm_freq(self, freq: float) -> None:
         """Prescale for freq (clamped), written through the sleep / wake / RESTART sequence."""
-        freq = min(max(freq, 1.0), 3500.0)
-        prescaleval = (self._oscillator_freq / (freq * 4096.0)) + 0.5 - 1
-        prescaleval = min(max(prescaleval, PCA9685_PRESCALE_MIN), PCA9685_PRESCALE_MAX)
-        prescale = int(prescaleval)
+        freq = constrain(freq, 1.0, 3500.0)  # a NaN passes both comparisons, as in C
+        prescaleval = f32((self._oscillator_freq / (freq * 4096.0)) + 0.5 - 1)  # float
+        prescaleval = constrain(prescaleval, PCA9685_PRESCALE_MIN, PCA9685_PRESCALE_MAX)
+        prescale = to_uint8(prescaleval)  # (uint8_t) of a float: NaN -> 0xff, as on the chip
         oldmode = self.read8(PCA9685_MODE1)
         newmode = (oldmode & ~MODE1_RESTART & 0xFF) | MODE1_SLEEP
         self.write8(PCA9685_MODE1, newmode)
@@ -169,8 +170,12 @@ class Adafruit_PWMServoDriver:
         return 0 if self.i2c_dev.write(buf) else 1
 
     def set_pin(self, num: int, val: int, invert: bool = False) -> None:
-        """0 -> full OFF, 4095 -> full ON, else (0, val); inverted when asked."""
-        val = min(int(val), 4095)
+        """0 -> full OFF, 4095 -> full ON, else (0, val); inverted when asked.
+
+        `val` is a uint16_t parameter: a long argument keeps its low 16 bits (lroundf(NaN) =
+        0x7fffffff arrives as 0xffff and is clamped to 4095, full ON).
+        """
+        val = min(int(val) & 0xFFFF, 4095)
         if invert:
             if val == 0:
                 self.set_pwm(num, 4096, 0)
@@ -205,7 +210,3 @@ class Adafruit_PWMServoDriver:
         assert self.i2c_dev is not None
         self.i2c_dev.write(bytes([addr, d & 0xFF]))
 
-
-def lroundf(x: float) -> int:
-    """C lroundf: round half away from zero."""
-    return int(math.floor(x + 0.5)) if x >= 0 else -int(math.floor(-x + 0.5))
