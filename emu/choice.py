@@ -12,7 +12,7 @@ from typing import Any
 #: The kinds of choice point, with what their answer means.
 CHOICE_KINDS: dict[str, str] = {
     "order": "which of the cores runnable at the same instant runs first (index into core ids)",
-    "spin": "1: a released spinlock goes to its spinner only after the releaser yields",
+    "spin": "1: the releaser may take a released spinlock back once before its spinner gets it",
     "jitter": "extra cost in µs on a cpu_us(..., jitter_us=J) segment, 0..J",
     "tick_phase": "offset in µs of core 1's tick against core 0's, 0..999",
     "delay": "µs the running task is held at a scheduling point before it continues",

@@ -34,6 +34,10 @@ configMAX_PRIORITIES = 25
 portMAX_DELAY = 0xFFFFFFFF
 NUM_CORES = 2
 tskNO_AFFINITY = 0x7FFFFFFF
+#: Times in a row a core releasing a portMUX may take it back while the other core spins on it
+#: (its next instructions re-enter before the spinner's compare-and-set lands); then the
+#: spinner wins. Bounds the wait to about two critical sections, as on the chip.
+SPIN_REWIN_LIMIT = 1
 
 READY, RUNNING, BLOCKED, SUSPENDED, DELETED = "ready", "running", "blocked", "suspended", "deleted"
 
@@ -1234,6 +1238,8 @@ class Kernel:
         core.crit += 1
         core.crit_muxes.append(mux)
         if mux.owner is None or mux.owner is core:
+            if mux.owner is None and mux.spinners:
+                mux.rewins += 1  # taken back ahead of the other core's spin
             mux.owner = core
             mux.count += 1
             self._crit_event(core, mux, True, 0)
@@ -1263,7 +1269,9 @@ class Kernel:
         if mux.count == 0:
             mux.owner = None
             if mux.spinners:
-                if self.choose("spin", 2) == 1:
+                # the releaser may run on and take it back at most SPIN_REWIN_LIMIT times in a
+                # row; then the spinning core's compare-and-set wins, as on the chip
+                if mux.rewins < SPIN_REWIN_LIMIT and self.choose("spin", 2) == 1:
                     self._at(self.now_ns, self._grant_spin, mux)
                 else:
                     self._grant_spin(mux)
@@ -1274,6 +1282,7 @@ class Kernel:
         if mux.owner is not None or not mux.spinners:
             return
         spinner = mux.spinners.pop(0)
+        mux.rewins = 0
         mux.owner = spinner
         mux.count += 1
         spin = self.now_ns - spinner.spin_since

@@ -518,12 +518,14 @@ class EventGroup(KObject):
 class PortMux:
     """An ESP-IDF spinlock (``portMUX_TYPE``): owned by a core, recursive on that core."""
 
-    __slots__ = ("owner", "count", "spinners", "deleted", "site", "name", "lock_class")
+    __slots__ = ("owner", "count", "spinners", "rewins", "deleted", "site", "name",
+                 "lock_class")
 
     def __init__(self, site: str, name: str | None = None) -> None:
         self.owner: Any = None
         self.count = 0
         self.spinners: list[Any] = []
+        self.rewins = 0  # times in a row a core took it back while the other core spun
         self.deleted = False
         self.site = site
         self.name = name or f"portMUX@{site}"

@@ -83,7 +83,8 @@ class PCT(Strategy):
 
     * **initial priorities** — each task gets a random PCT rank when first seen; when both cores
       are runnable at the same instant ("order"), the core whose task ranks higher goes first,
-      and a released spinlock ("spin") stays with the releaser when it outranks the spinner;
+      and a released spinlock ("spin") goes to the spinner except at a change point (the chip
+      decides it, not a task's rank; the kernel bounds how often the releaser takes it back);
     * **change points** — ``depth - 1`` choice indices drawn uniformly from ``[0, k)``. At a
       change point that is a scheduling point ("delay") the running task is held for a hold
       drawn from :func:`delay_ladder` (so the other core runs ahead, as if the task had dropped
@@ -156,13 +157,7 @@ class PCT(Strategy):
         if kind == "order" and k is not None:
             c0, c1 = k.cores[0].current, k.cores[1].current
             return 1 if self._rank_of(c1) > self._rank_of(c0) else 0
-        if kind == "spin" and k is not None:
-            me = k.actor
-            if me is None or me.core is None:
-                return 0
-            other = k.cores[1 - me.core].current
-            return 1 if self._rank_of(me) > self._rank_of(other) else 0
-        return 0
+        return 0  # "spin": who wins a released spinlock is the chip's, not a task rank
 
     def __repr__(self) -> str:
         return f"PCT(seed={self.seed}, depth={self.depth}, k={self.k})"
