@@ -9,6 +9,10 @@
   and the same for Random for comparison.
 
 Goal: at least 1,000 schedules per second on one core.
+
+Then the robot (``bench/robot_explore_bench.py``): schedules per second forked from one boot
+against from scratch, 100 and 500 ms windows, detectors off and on, ``-j 1`` and ``-j 2``
+(``--robot-runs``, ``--robot-scratch-runs``; ``--no-robot`` skips it).
 """
 
 from __future__ import annotations
@@ -41,6 +45,9 @@ def rate(spec: RunSpec, strategy: str, runs: int, k_points: int) -> tuple[float,
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3000)
+    ap.add_argument("--no-robot", action="store_true", help="skip the robot figures")
+    ap.add_argument("--robot-runs", type=int, default=40)
+    ap.add_argument("--robot-scratch-runs", type=int, default=6)
     args = ap.parse_args(argv)
     m = lost_update
     bare = RunSpec(m.buggy, m.UNTIL_MS, check=m.check)
@@ -64,6 +71,10 @@ def main(argv: list[str] | None = None) -> int:
             if strat == "pct" else ""
         print(f"  {strat:6s}: {p:.4f} ({args.runs} runs){extra}")
     print("(the race detector finds this bug in the nominal run: probability 1)")
+    if not args.no_robot:
+        from bench import robot_explore_bench
+        robot_explore_bench.main(["--runs", str(args.robot_runs), "--scratch-runs",
+                                  str(args.robot_scratch_runs)])
     return 0
 
 

@@ -620,6 +620,13 @@ class RobotExploreResult(ExploreResult):
     jobs: int = 1
     window_choices: int = 0
     hashes: list[str] = field(default_factory=list)
+    first_s: float = 0.0  # wall seconds to the nominal window's result (the boot included)
+
+    @property
+    def steady_per_s(self) -> float:
+        """Schedules per second after the nominal window (the workers booted by then)."""
+        dt = self.elapsed_s - self.first_s
+        return (self.runs - 1) / dt if self.runs > 1 and dt > 0 else 0.0
 
     def __str__(self) -> str:
         where = self.target.describe() if self.target is not None else "robot"
@@ -684,6 +691,7 @@ def explore_robot(target: RobotTarget, *, runs: int = 100,
 
     try:
         first = runner.run(("plan", ()))  # run 0: the nominal window
+        first_s = time.perf_counter() - t0
         note(first)
         hashes.append(first.event_hash)
         k_points = max(1, first.window_choices)
@@ -719,7 +727,8 @@ def explore_robot(target: RobotTarget, *, runs: int = 100,
                                       elapsed_s=time.perf_counter() - t0,
                                       choice_points=k_points, warnings=list(warnings.values()),
                                       target=target, accepted=counts, snapshot=mode,
-                                      jobs=n_workers, window_choices=n_choices, hashes=hashes)
+                                      jobs=n_workers, window_choices=n_choices, hashes=hashes,
+                                      first_s=first_s)
         res = results[fail_run]
         finding = res.failure
         assert finding is not None
@@ -748,7 +757,7 @@ def explore_robot(target: RobotTarget, *, runs: int = 100,
                                   n_min, time.perf_counter() - t0, k_points,
                                   list(warnings.values()), target=target, accepted=counts,
                                   snapshot=mode, jobs=n_workers, window_choices=n_choices,
-                                  hashes=hashes)
+                                  hashes=hashes, first_s=first_s)
     finally:
         runner.close()
 
