@@ -18,6 +18,7 @@ from typing import Any
 from devices import faults as F
 from devices.bmi270 import BMI270
 from devices.i2c_bus import I2CBus
+from devices.ov2640 import OV2640
 from devices.pca9685 import PCA9685
 from devices.tb6612 import TB6612
 from devices.vl53l5cx import VL53L5CX
@@ -164,7 +165,7 @@ def build_robot(scenario: Scenario | None = None, *, seed: int | None = None,
                              f"{e}") from e
     net = NetEndpoint(k)
     net.auto_connect.append(HOST_CLIENT)
-    k.hw.update({"i2c0": bus, "world": world, "net": net})
+    k.hw.update({"i2c0": bus, "world": world, "net": net, "camera": OV2640(world)})
     pins = k.pins
     board = ROBOT_CONFIG.pins
     pins.set_analog(board.bat_adc, battery.adc_raw)

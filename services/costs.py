@@ -73,6 +73,21 @@ COSTS: dict[str, Cost] = {
                         "triangle (~40 float operations)"),
     "pose.scan_beam": Cost(4.0, 1, "one scan-to-map beam: cosf, rayCast (4 divisions), the "
                            "Jacobian and its update (~1,000 cycles)"),
+    # CameraService, AprilTagService, CameraAPI, CalibService (svc-vision.md 3-5)
+    "cam.frame": Cost(15.0, 2, "one capture-loop pass around a frame: the mode/size checks, "
+                      "the cache invalidation of 19,200 bytes (~300 cache lines) and the consumer "
+                      "call"),
+    "apriltag.detect": Cost(20000.0, 2000, "ArucoLite on a whole 160x120 frame: the 8x8-cell "
+                            "threshold sums, the run-segment scan of 19,200 pixels and the "
+                            "candidate grouping; the figure is the 'tens of ms' onFrame duration "
+                            "firmware-locking.md H1 gives", "firmware-locking.md H1 (tens of ms)"),
+    "apriltag.per_marker": Cost(1500.0, 200, "per detected marker: edge fitting, sub-pixel "
+                                "corners, the 6x6 sampling and the 30-code x 4-rotation match, "
+                                "geometry, smoothing"),
+    "camapi.jpeg": Cost(6000.0, 800, "frame2jpg of a 160x120 grayscale frame in software "
+                        "(esp32-camera's JPEG encoder, ~1.4 Mcycles)"),
+    "calib.tick": Cost(4.0, 1, "one calibration tick: the tag copy in tagMux_, phase "
+                       "switch, PoseBus read and the body-frame command"),
     # loopTask (firmware-tasks.md section 6)
     "loop.body": Cost(12.0, 2, "one loop() pass with nothing to do: Serial.available, millis "
                       "comparisons, rail gating, housekeeping timers"),

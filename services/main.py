@@ -42,10 +42,15 @@ from emu.freertos import (
     xQueueCreate,
     xQueueOverwrite,
     xQueueReceive,
+    xQueueSend,
 )
 from emu.kernel import current_kernel
 from emu.shared import Shared, shared_field
+from services.apriltag_service import AprilTagService
 from services.board_power_lib import BoardPowerLib
+from services.calib_service import CalibService
+from services.camera_api import CameraAPI
+from services.camera_service import CameraService
 from services.config.app_config import AppConfig
 from services.config.config_service import ConfigService
 from services.config.config_shell import (
@@ -65,6 +70,7 @@ from services.config.robot_config import LOOP_TIMINGS, ROBOT_CONFIG, SYSTEM
 from services.core.bus_locks import I2C_LOCK, I2C_UNLOCK, create_i2c_mutex
 from services.core.pose_bus import PoseBus
 from services.costs import cost
+from services.cv_consumers import InertConsumer
 from services.fixes import FAITHFUL, FirmwareFixes
 from services.lidar_projector import LidarProjector
 from services.lidar_service import LidarService
@@ -83,7 +89,7 @@ from services.pose_service import PoseService
 from services.profiles import PROFILES, FirmwareProfile, profile_of
 from services.scan_telemetry import ScanTelemetry
 from services.util.c_printf import serial_printf
-from services.util.task_util import STACK_KB, CreateTaskPSRAM
+from services.util.task_util import CreateTaskPSRAM
 from services.wifi_service import WiFiService
 
 PINS = ROBOT_CONFIG.pins
@@ -101,8 +107,9 @@ WAKE_CAUSE_UNDEFINED = 0  # esp_sleep_wakeup_cause_t: power-on or reset (no deep
 LOOP_DELAY_TICKS = 2
 LOW_BATTERY_MIN_V = 0.5
 GYRO_RECAL_IDLE_MS = 3000
-CAMERA_SUSPEND_TIMEOUT_MS = 5000
-CAMERA_SUSPEND_POLL_MS = 10
+TAG_SIZE_MM = 37.5  # main.cpp:796 passes 37.5, not arena.cfg's tag_size_mm
+CAMERA_FOV_H_DEG = 66.0
+CAMERA_PORT = 81
 DIE_TEMP_C = 42.0  # emulation: a fixed die temperature for the `temp` command
 STA_MAC = bytes.fromhex("240AC4A1B2C3")  # emulation: the station MAC printed by espnow_init
 
@@ -126,6 +133,7 @@ CHIME_STEPS_MS: dict[int, tuple[int, ...]] = {
 """Step durations of each chime sequence (svc-vision.md section 10.3)."""
 
 CHIME_SLICE_MS = 10
+TAG_CHIRP_MS = 3000
 
 
 class DroidChime:
@@ -136,6 +144,7 @@ class DroidChime:
     def __init__(self) -> None:
         self.queue_: Any = None
         self.task: Any = None
+        self.tag_ms_ = [0] * 16  # per-id chirp timers, 0 at boot
         self.played: list[tuple[int, int]] = []  # (t_ns, event) when a sequence started
 
     def begin(self) -> bool:
@@ -154,6 +163,14 @@ class DroidChime:
             return
         self.stop_ = True
         xQueueOverwrite(self.queue_, ((event & 0xFF) << 8) | (data & 0xFF))
+
+    def notify_tag_id(self, tag_id: int) -> None:
+        """Per-tag chirp: ids < 16, at most every 3 s per id, dropped if the slot is taken."""
+        now = millis()
+        if self.queue_ is None or tag_id >= 16 or now - self.tag_ms_[tag_id] < TAG_CHIRP_MS:
+            return
+        self.tag_ms_[tag_id] = now
+        xQueueSend(self.queue_, (CHIME_TAG_ID << 8) | tag_id, 0)
 
     def _task(self, _arg: Any) -> None:
         buf: list[Any] = [0]
@@ -174,50 +191,6 @@ class DroidChime:
                     break
 
 
-# ---------------------------------------------------------------------- CameraService (stub)
-
-class CameraService:
-    """Stub of the `cam` task: only the pause/idle handshake that makes setup stall ~0.6 s."""
-
-    pause_requested_ = shared_field(False, name="CameraService.pauseRequested_")
-    idle_ = shared_field(False, name="CameraService.idle_")
-
-    def __init__(self) -> None:
-        self.task: Any = None
-
-    def start(self) -> bool:
-        """Create `cam` (48 KiB PSRAM, priority 1, core 0)."""
-        out: list[Any] = [None]
-        ok = CreateTaskPSRAM(self._task, "cam", STACK_KB(48), None, 1, 0, out)
-        self.task = out[0]
-        return ok
-
-    def _task(self, _arg: Any) -> None:
-        vTaskDelay(pdMS_TO_TICKS(600))
-        while True:
-            if self.pause_requested_:
-                self.idle_ = True
-                vTaskDelay(pdMS_TO_TICKS(50))
-                continue
-            self.idle_ = False
-            vTaskDelay(pdMS_TO_TICKS(1000))  # no camera is emulated: the init retry period
-
-    def suspend(self) -> bool:
-        """Request a pause and wait (up to 5 s) until the task reports idle."""
-        self.pause_requested_ = True
-        t0 = millis()
-        while not self.idle_:
-            if millis() - t0 >= CAMERA_SUSPEND_TIMEOUT_MS:
-                return False
-            vTaskDelay(pdMS_TO_TICKS(CAMERA_SUSPEND_POLL_MS))
-        Serial.println("[Cam] suspended, XCLK LOW")  # CameraService.cpp:276 (no XCLK here)
-        return True
-
-    def resume(self) -> None:
-        """Clear the pause request (no camera init is emulated)."""
-        self.pause_requested_ = False
-
-
 # ---------------------------------------------------------------------- the firmware
 
 
@@ -226,7 +199,8 @@ class Firmware:
 
     # slots: many attributes; see emu.kernel.Kernel.__slots__ (CPython's fast attribute paths)
     __slots__ = (
-        "actuator_last_use_ms", "camera", "cfg_loaded", "cfg_svc", "chime", "deb_raw",
+        "actuator_last_use_ms", "apriltag", "calib", "camera", "camera_api", "cfg_loaded",
+        "cfg_svc", "chime", "cv_inert", "deb_raw",
         "deb_since_ms", "espnow_mode", "fixes", "fs", "i2c_devices", "last_low_batt_ms",
         "last_power_log_ms", "lidar", "loop_count", "motion", "net_ok", "occ_map", "odom",
         "pose", "pose_svc", "power", "profile", "projector", "recovery_clocks", "runtime_cfg",
@@ -257,7 +231,11 @@ class Firmware:
         self.ws = WebWS(pad_ambiguous=fixes.h24)
         self.wifi = WiFiService()
         self.chime = DroidChime()
-        self.camera = CameraService()
+        self.camera = CameraService(fixes)
+        self.camera_api = CameraAPI(self.camera)
+        self.apriltag = AprilTagService()
+        self.cv_inert: dict[str, InertConsumer] = {}
+        self.calib = CalibService()
         self.sleep_entry_in_progress: Shared[bool] = Shared("g_sleepEntryInProgress", False)
         self.net_ok = False
         self.espnow_mode = False
@@ -466,13 +444,23 @@ class Firmware:
         self.ws.on_connect(lambda: self.chime.play(CHIME_CONNECTED))
         self.ws.on_disconnect(lambda: self.chime.play(CHIME_DISCONNECTED))
         self.ws.on_text(self.on_ws_text)
-        # 7: CV services, TinyML and the port-81 camera server are not ported (no lines)
-        if self.camera.start():
+        # 7: AprilTag (tag 37.5 mm, FOV 66 deg: main.cpp:796); Blob, Contour, TinyML and
+        # FaceDetect are selectable but their processing is not ported (services/cv_consumers.py)
+        self.apriltag.begin(self.ws, TAG_SIZE_MM, CAMERA_FOV_H_DEG)
+        # 8: the capture task; the port-81 server even if it failed; AprilTag as the consumer
+        # (same mode: a pointer swap); the boot-time suspend (waits ~0.6 s for the task)
+        started = self.camera.start()
+        if not started:
+            Serial.println("[BugBot] Camera service failed to start")
+        self.camera_api.begin(CAMERA_PORT)
+        if started:
+            self.camera.set_consumer(self.apriltag)
             self.camera.suspend()
             Serial.println("[BugBot] camera suspended on startup (thermal test)")
-        else:
-            Serial.println("[BugBot] Camera service failed to start")
-        # 9: calibration (CalibService, kinematics.cfg) is not ported
+        # 9: calibration and the tag callback
+        self.calib.begin(self.motion, self.pose, self.ws, self.fs)
+        self.calib.load_from_flash()
+        self.apriltag.set_callback(self.on_tags)
         if ok:
             ip = self.wifi.ip()
             serial_printf("[BugBot] IP=%s  UI: http://%s/config\n", ip, ip)
@@ -481,16 +469,40 @@ class Firmware:
         self.chime.play(CHIME_STARTUP)
 
     def calibration_running(self) -> bool:
-        """CalibService::isRunning (calibration is not ported: never running)."""
-        return False
+        """CalibService::isRunning."""
+        return self.calib.is_running()
+
+    def on_tags(self, n: int, hits: list[Any]) -> None:
+        """The TagCallback (main.cpp:822-826), on `cam`: calibration, per-tag chirps (the
+        script cache is not ported); the seed profile also feeds PoseService (flow 2)."""
+        self.calib.on_april_tags(n, hits)
+        for h in hits[:n]:
+            self.chime.notify_tag_id(h.id)
+        if self.pose_svc is not None:
+            self.pose_svc.on_april_tags(n, hits)
+
+    def select_consumer(self, name: str) -> None:
+        """`"cv"`: AprilTag, none, or a consumer whose processing is not ported."""
+        if name == "apriltag":
+            self.camera.set_consumer(self.apriltag)
+        elif name == "none":
+            self.camera.set_consumer(None)
+        else:
+            c = self.cv_inert.get(name)
+            if c is None:
+                c = self.cv_inert[name] = InertConsumer(name)
+            self.camera.set_consumer(c)
 
     def on_ws_text(self, cmd: TextCommand) -> None:
         """The text-command lambda (main.cpp:750-792), in async_tcp (vectors go to on_vector)."""
         if self.sleep_entry_in_progress.get():
             return
         if isinstance(cmd, TextCalibrate):
-            if not cmd.cancel:
-                self.chime.play(CHIME_CALIB_START)  # calibration itself is not ported
+            if cmd.cancel:
+                self.calib.cancel()
+            else:
+                self.calib.trigger()
+                self.chime.play(CHIME_CALIB_START)
             return
         if isinstance(cmd, TextCmdIgnored):
             return
@@ -499,6 +511,8 @@ class Firmware:
                 self.camera.resume()
             elif cmd.power == "off":
                 self.camera.suspend()
+            if cmd.consumer is not None:
+                self.select_consumer(cmd.consumer)
             return
         if isinstance(cmd, TextSettings):
             m = self.runtime_cfg.motion
@@ -539,7 +553,7 @@ class Firmware:
             self.low_battery(now)
             vTaskDelay(LOOP_DELAY_TICKS)
             return
-        # 2: calibration tick (not ported)
+        self.calib.tick()  # 2
         auto = cfg.system.auto_peripheral_power
         if not sleeping and not auto and not self.power.system_enabled():
             self.power.set_system_enabled(True)

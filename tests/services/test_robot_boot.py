@@ -129,8 +129,9 @@ BOOT_LINES = [  # serial-log.md "Default boot", lines 1-33, less the services no
     "[WiFi] stop(): before mode=0 status=254", "[WiFi] stop(): after mode=0 status=254",
     "[WiFi] AP: SSID='bugbot_setup'", "[WiFi] AP up: 192.168.4.1",
     "[WiFi] TX task started (pose=5 Hz, lidar=5 Hz)",
-    # MidiService, TinyML, CameraAPI and AprilTag are not ported: lines 23-25, 27-29 absent
+    # MidiService and TinyML are not ported: lines 23-25 and 27 absent
     "[BugBot] mDNS ready: http://bugbot.local/config",
+    "[CameraAPI] MJPEG stream on :81/mjpeg", "[ArUco] detector allocated in PSRAM",
     "[WS] CONNECT id=1 ip=192.168.4.2 t=1189 clients=1",  # the scenario's host joins at once
     "[Cam] suspended, XCLK LOW", "[BugBot] camera suspended on startup (thermal test)",
     "[BugBot] IP=192.168.4.1  UI: http://192.168.4.1/config",
