@@ -111,6 +111,7 @@ class NetEndpoint:
             return
         self._boot = self.k.boot_count
         self._queue = xQueueCreate(ASYNC_TCP_QUEUE, 0)
+        self._queue.name = "AsyncTCP _async_queue"  # the library's event queue (AsyncTCP.cpp)
         xTaskCreatePinnedToCore(self._async_tcp, "async_tcp", ASYNC_TCP_STACK, None,
                                 ASYNC_TCP_PRIORITY, None, ASYNC_TCP_CORE)
         for client in self.auto_connect:

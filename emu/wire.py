@@ -104,6 +104,8 @@ class TwoWire:
             return False
         if self.hal_locks and st.lock is None:
             st.lock = _rt.xSemaphoreCreateMutex()
+            # TwoWire::lock of arduino-esp32, named as a firmware developer knows it
+            st.lock.name = f"{'Wire' if self.bus_num == 0 else f'Wire{self.bus_num}'}.lock (HAL)"
         bus.attach(k)
         st.bus = bus
         st.sda = DEFAULT_SDA if sda < 0 else sda

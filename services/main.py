@@ -38,6 +38,7 @@ from emu.freertos import (
     pdMS_TO_TICKS,
     portMAX_DELAY,
     uxQueueMessagesWaiting,
+    vQueueAddToRegistry,
     vTaskDelay,
     xQueueCreate,
     xQueueOverwrite,
@@ -152,6 +153,7 @@ class DroidChime:
         self.queue_ = xQueueCreate(1, 2)
         if self.queue_ is None:
             return False
+        vQueueAddToRegistry(self.queue_, "DroidChime.queue_")
         out: list[Any] = [None]
         ok = CreateTaskPSRAM(self._task, "chime", 6144, None, 1, 1, out)
         self.task = out[0]

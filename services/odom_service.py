@@ -19,6 +19,7 @@ from emu.arduino import Serial
 from emu.freertos import (
     pdMS_TO_TICKS,
     portMAX_DELAY,
+    vQueueAddToRegistry,
     vTaskDelay,
     vTaskDelayUntil,
     xSemaphoreCreateMutex,
@@ -112,6 +113,7 @@ class OdomService:
         self.hz = hz
         if self.fixes.h12:
             self.drv_mtx_ = xSemaphoreCreateMutex()
+            vQueueAddToRegistry(self.drv_mtx_, "OdomService.drvMtx_ (fix h12)")
         out: list[Any] = [None]
         ok = CreateTaskPSRAM(self._task, TASK_NAME, TASK_STACK, None, TASK_PRIO, TASK_CORE, out)
         self.task = out[0]

@@ -207,3 +207,32 @@ def test_c_printf_rejects_what_it_does_not_know() -> None:
         c_format("%d %d", 1)
     with pytest.raises(ValueError, match="unsupported conversion"):
         c_format("%q", 1)
+
+
+# ---------------------------------------------------------------------- names in reports
+
+
+def test_robot_rtos_objects_are_named_as_the_firmware_names_them() -> None:
+    import dataclasses
+
+    from emu.assembly import build_robot
+    from emu.hooks import Monitor
+    from world.scenario import default_scenario
+
+    class Names(Monitor):
+        def __init__(self) -> None:
+            self.names: set[str] = set()
+
+        def api(self, t_ns: int, actor: Any, op: str, obj: Any, ok: bool, value: Any) -> None:
+            n = getattr(obj, "name", None)
+            if n is not None and getattr(obj, "kind", None) is not None:
+                self.names.add(n)
+    m = Names()
+    robot = build_robot(dataclasses.replace(default_scenario(), timeline=()), monitors=[m])
+    try:
+        robot.run(until_ms=2500)
+    finally:
+        robot.close()
+    assert {"g_i2cMutex", "Wire.lock (HAL)", "DroidChime.queue_", "WebWS.sendMtx_",
+            "AsyncTCP _async_queue"} <= m.names
+    assert not [n for n in m.names if "@" in n], m.names  # no creation-site names
