@@ -146,7 +146,7 @@ class Core:
     __slots__ = ("id", "current", "idle", "runnable", "crit", "crit_muxes", "crit_since",
                  "sched_suspended", "yield_pending", "spin_mux", "spin_since", "tick_ev",
                  "pended_wakes", "pended_ready", "pended_isrs", "in_isr", "isr_actor",
-                 "spin_total_ns", "idle_since")
+                 "isr_glet", "spin_total_ns", "idle_since")
 
     def __init__(self, cid: int) -> None:
         self.id = cid
@@ -168,6 +168,7 @@ class Core:
         self.pended_isrs: list[tuple] = []
         self.in_isr = False
         self.isr_actor: Task = None  # type: ignore[assignment]
+        self.isr_glet: Any = None  # the ISR spinning on a portMUX the other core holds
         self.spin_total_ns = 0
         self.idle_since = 0
 
@@ -1248,11 +1249,36 @@ class Kernel:
         core.spin_mux = mux
         core.spin_since = self.now_ns
         mux.spinners.append(core)
-        core.runnable = False
         if self._isr_core is not None:
-            raise FreeRTOSError("portENTER_CRITICAL_ISR spinning on a mux held by the other core "
-                                "is not modelled")
+            self._isr_spin(core)
+            return
+        core.runnable = False
         self._switch_out()
+
+    def _isr_spin(self, core: Core) -> None:
+        """An ISR spins on a portMUX the other core holds: its core runs nothing else (the
+        interrupted task's cost is paused) until the grant resumes the ISR where it spun."""
+        saved = (self._isr_core, self.actor, self._cur)
+        was_runnable, core.runnable = core.runnable, False
+        cur = core.current
+        if cur.cost_left:  # the core spins instead of running the task: pause its segment
+            if not cur.cost_deadline:
+                cur.cost_left = max(0, cur.cost_end - self.now_ns)
+            cur.cost_gen += 1
+        core.isr_glet = greenlet.getcurrent()
+        self._isr_core = None
+        self._cur = self.actor = None
+        self._sched.switch()  # _grant_spin schedules _resume_isr
+        self._isr_core, self.actor, self._cur = saved
+        if cur.cost_left and cur.state == RUNNING and cur.core == core.id:
+            self._start_cost(cur)
+        else:
+            core.runnable = was_runnable
+
+    def _resume_isr(self, core: Core) -> None:
+        g, core.isr_glet = core.isr_glet, None
+        g.switch()
+        self._cur = self.actor = None  # back in the event loop, whoever ran meanwhile
 
     def exit_critical(self, mux: Any) -> None:
         """portEXIT_CRITICAL: release the spinlock; interrupts back on at nesting zero."""
@@ -1288,6 +1314,10 @@ class Kernel:
         spin = self.now_ns - spinner.spin_since
         spinner.spin_total_ns += spin
         spinner.spin_mux = None
+        if spinner.isr_glet is not None:  # an ISR spun: it goes on where it spun
+            self._crit_event(spinner, mux, True, spin)
+            self._at(self.now_ns, self._resume_isr, spinner)
+            return
         if spinner.current.state == RUNNING and not spinner.current.cost_left:
             spinner.runnable = True
         self._crit_event(spinner, mux, True, spin)
@@ -1382,9 +1412,14 @@ class Kernel:
 
     def _run_isr(self, core_id: int, handler: Callable, args: tuple, name: str) -> None:
         core = self.cores[core_id]
-        if core.crit:
+        if core.crit or core.isr_glet is not None:
             core.pended_isrs.append((core_id, handler, args, name))
             return
+        # its own greenlet, so that it can spin on a portMUX held by the other core
+        greenlet(self._isr_body, greenlet.getcurrent()).switch(core, handler, args, name)
+
+    def _isr_body(self, core: Core, handler: Callable, args: tuple, name: str) -> None:
+        core_id = core.id
         prev_isr = self._isr_core
         self._isr_core = core
         self.actor = core.isr_actor

@@ -26,7 +26,8 @@ def _core_actor(k: Any, core: int) -> Any:
     a = k.actor
     if a is not None and a.core == core:
         return a
-    return k.cores[core].current
+    c = k.cores[core]
+    return c.isr_actor if c.in_isr else c.current  # an ISR granted a mux it spun on
 
 
 class _Var:
