@@ -1,7 +1,10 @@
 """A light monitor for the end-of-run summary: task activations, overruns, mutex holds.
 
 It records only what ``bugbot-emu run`` prints (far less than the trace recorder), so the main
-job keeps its speed with tracing off.
+job keeps its speed with tracing off. A task that changes what it does marks each phase with
+``markers.instant(PHASE_MARKER, phase=label)`` (odom: its IMU init and bias calibration, then
+its periodic loop); the summary then gives one row per phase, each with its own rate (over the
+phase's own duration), period percentiles, overruns and CPU share.
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ from emu.trace.stats import percentile
 
 #: blocking reasons that are waits inside an activation (I/O and lock waits), not its start
 IO_REASONS = frozenset({"io", "i2c", "wire", "bus", "take"})
+#: the marker name port code uses to start a phase of the calling task
+PHASE_MARKER = "phase"
 
 
 @dataclass
@@ -26,6 +31,15 @@ class TaskStats:
     activations: list[int] = field(default_factory=list)
     overruns: int = 0
     cpu_ns: int = 0
+    phases: list[tuple[int, str]] = field(default_factory=list)  # (start ns, label)
+    overrun_ns: list[int] = field(default_factory=list)
+    phase_cpu_ns: list[int] = field(default_factory=list)  # per phase, once phases are marked
+
+    def add_cpu(self, ns: int) -> None:
+        """CPU time of one run slice, counted in the phase it ended in."""
+        self.cpu_ns += ns
+        if self.phase_cpu_ns:
+            self.phase_cpu_ns[-1] += ns
 
 
 @dataclass
@@ -64,7 +78,7 @@ class RunSummary(Monitor):
     def switch(self, t_ns: int, core: int, prev: Any, nxt: Any) -> None:
         since = self._run_since.pop(core, None)
         if since is not None and prev is not None and prev.id in self.tasks:
-            self.tasks[prev.id].cpu_ns += t_ns - since
+            self.tasks[prev.id].add_cpu(t_ns - since)
         if nxt is not None and not nxt.is_idle:
             self._run_since[core] = t_ns
 
@@ -75,15 +89,23 @@ class RunSummary(Monitor):
         since = self._run_since.pop(core, None)
         if st is not None:
             if since is not None:
-                st.cpu_ns += t_ns - since
+                st.add_cpu(t_ns - since)
             if reason not in IO_REASONS:
                 st.activations.append(wake_ns)
         self._blocked_on.pop(task.id, None)
         self._run_since[core] = wake_ns
 
     def event(self, t_ns: int, actor: Any, kind: str, fields: dict[str, Any]) -> None:
-        if kind == "overrun" and actor is not None and actor.id in self.tasks:
-            self.tasks[actor.id].overruns += 1
+        if actor is None or actor.id not in self.tasks:
+            return
+        if kind == "overrun":
+            st = self.tasks[actor.id]
+            st.overruns += 1
+            st.overrun_ns.append(t_ns)
+        elif kind == "marker" and fields.get("name") == PHASE_MARKER:
+            st = self.tasks[actor.id]
+            st.phases.append((t_ns, str(fields.get("phase", "?"))))
+            st.phase_cpu_ns.append(0)
 
     def api(self, t_ns: int, actor: Any, op: str, obj: Any, ok: bool, value: Any) -> None:
         name = getattr(obj, "name", None)
@@ -106,21 +128,46 @@ class RunSummary(Monitor):
                 h.total[actor.name] = h.total.get(actor.name, 0) + dur
 
     def task_rows(self, duration_ns: int) -> list[dict[str, Any]]:
-        """One row per task: rate, period p50/p99/max, jitter, overruns, CPU share."""
+        """One row per task (per phase for a task that marks phases): rate, period p50/p99/max,
+        jitter, overruns, CPU share; ``phase`` is "-" for a task without phases."""
         rows = []
         for st in self.tasks.values():
-            acts = st.activations
-            gaps = sorted(b - a for a, b in zip(acts, acts[1:], strict=False))
-            p50 = percentile(gaps, 50) if gaps else 0
-            p99 = percentile(gaps, 99) if gaps else 0
-            rows.append({
-                "task": st.name, "core": "-" if st.core is None else st.core, "prio": st.prio,
-                "activations": len(acts),
-                "rate_hz": len(acts) / (duration_ns / 1e9) if duration_ns else 0.0,
-                "period_p50_ms": p50 / 1e6, "period_p99_ms": p99 / 1e6,
-                "period_max_ms": (gaps[-1] if gaps else 0) / 1e6,
-                "jitter_ms": (p99 - p50) / 1e6,
-                "overruns": st.overruns, "cpu_pct": 100.0 * st.cpu_ns / duration_ns
-                if duration_ns else 0.0,
-            })
+            if not st.phases:
+                rows.append(_row(st.name, "-", st, st.activations, 0, duration_ns,
+                                 st.overruns, st.cpu_ns, duration_ns))
+                continue
+            starts = [t for t, _ in st.phases]
+            for i, (t0, label) in enumerate(st.phases):
+                lo = 0 if i == 0 else t0  # activations before the first mark go to it
+                hi = starts[i + 1] if i + 1 < len(starts) else None
+                acts = [a for a in st.activations if a >= lo and (hi is None or a < hi)]
+                end = duration_ns if hi is None else hi
+                overruns = sum(1 for t in st.overrun_ns if t >= lo and (hi is None or t < hi))
+                cpu = st.phase_cpu_ns[i] + (st.cpu_ns - sum(st.phase_cpu_ns) if i == 0 else 0)
+                rows.append(_row(st.name, label, st, acts, t0, end, overruns, cpu, duration_ns))
         return rows
+
+    def phase_starts(self, task: str) -> list[tuple[int, str]]:
+        """The phases a task marked, as (start ns, label)."""
+        for st in self.tasks.values():
+            if st.name == task:
+                return list(st.phases)
+        return []
+
+
+def _row(name: str, phase: str, st: TaskStats, acts: list[int], t0: int, t1: int,
+         overruns: int, cpu_ns: int, duration_ns: int) -> dict[str, Any]:
+    """One summary row over [t0, t1)."""
+    gaps = sorted(b - a for a, b in zip(acts, acts[1:], strict=False))
+    p50 = percentile(gaps, 50) if gaps else 0
+    p99 = percentile(gaps, 99) if gaps else 0
+    span = t1 - t0
+    return {
+        "task": name, "phase": phase, "core": "-" if st.core is None else st.core,
+        "prio": st.prio, "activations": len(acts), "from_ms": t0 / 1e6, "to_ms": t1 / 1e6,
+        "rate_hz": len(acts) / (span / 1e9) if span > 0 else 0.0,
+        "period_p50_ms": p50 / 1e6, "period_p99_ms": p99 / 1e6,
+        "period_max_ms": (gaps[-1] if gaps else 0) / 1e6,
+        "jitter_ms": (p99 - p50) / 1e6,
+        "overruns": overruns, "cpu_pct": 100.0 * cpu_ns / span if span > 0 else 0.0,
+    }

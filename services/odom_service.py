@@ -29,6 +29,7 @@ from emu.freertos import (
 )
 from emu.kernel import current_kernel
 from emu.shared import shared_field
+from emu.trace import markers
 from services.core.bus_locks import I2CBusLock
 from services.core.pose_bus import PoseBus
 from services.costs import cost
@@ -48,6 +49,9 @@ NOT_READY_RETRY_MS = 100
 FALLBACK_PERIOD_MS = 4
 ACCEL_NOT_READY_G = 9.9
 FIX_MAX_GAP_S = 0.5  # fix h2: gaps up to this are integrated with the current rate
+PHASE_MARKER = "phase"  # emu.run_summary.PHASE_MARKER
+PHASE_INIT = "init+calib"  # 500 ms, BMI270 init (5 s lock wait), 300 bias samples
+PHASE_LOOP = "periodic"  # the 5 ms vTaskDelayUntil loop
 
 
 def _s(name: str, default: Any) -> Any:
@@ -130,8 +134,10 @@ class OdomService:
 
     # ---- the task -------------------------------------------------------------------------
     def _task(self, _arg: Any) -> None:
+        markers.instant(PHASE_MARKER, phase=PHASE_INIT)  # emulator side: the run summary's rows
         vTaskDelay(pdMS_TO_TICKS(START_DELAY_MS))
         self._init_loop()
+        markers.instant(PHASE_MARKER, phase=PHASE_LOOP)
         last = [xTaskGetTickCount()]
         period = pdMS_TO_TICKS(1000 // self.hz) if self.hz > 0 else FALLBACK_PERIOD_MS
         while True:

@@ -20,15 +20,17 @@ def test_run_with_no_arguments_runs_the_default_scenario(capsys):
     assert code == 0
     assert "scenario 'default', seed 1, 16000 ms virtual" in out
     assert "x real time" in out.splitlines()[0]
-    for section in ("Boot log (highlights):", "Tasks:", "g_i2cMutex:", "Findings:",
+    for section in ("Boot log (highlights):", "Tasks (", "g_i2cMutex:", "Findings:",
                     "Pose at end:"):
         assert section in out
     assert "[BugBot] IP=192.168.4.1  UI: http://192.168.4.1/config" in out  # end of setup()
     assert "[LidarLib] begin ok" in out
     rows = {line.split()[0]: line.split() for line in out.splitlines()
-            if line.startswith("  ") and len(line.split()) == 10}
+            if line.startswith("  ") and len(line.split()) == 11}
     assert {"odom", "motion", "lidar", "net_tx", "loopTask", "async_tcp"} <= set(rows)
-    assert int(rows["lidar"][8]) > 0  # the faithful lidar overruns its 33 ms period
+    assert int(rows["lidar"][9]) > 0  # the faithful lidar overruns its 33 ms period
+    assert rows["odom"][1].startswith("init+calib@")  # still calibrating at 16 s (H2)
+    assert "IMU: not ready within the run" in out
     assert "lidar" in out.split("longest hold:")[1].splitlines()[1]  # H2: lidar holds longest
     assert "virtual" in err  # the progress bar
 
