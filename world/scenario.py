@@ -15,7 +15,7 @@ from importlib import resources
 from pathlib import Path as FsPath
 from typing import Any, ClassVar
 
-from world.toml_lines import Path, key_lines, line_of
+from world.toml_lines import Path, key_lines, line_deeper_than, line_of
 
 NS_PER_MS = 1_000_000
 TAG_IDS = range(30)  # tag16h5 has 30 codes
@@ -274,7 +274,12 @@ _REQUIRED = object()
 
 @dataclass(frozen=True)
 class Field:
-    """One key of a table: kind ('float', 'int', 'bool', 'str', 'floats4'), default, limits."""
+    """One key of a table: kind ('float', 'int', 'bool', 'str', 'dir', 'floats4'), default, limits.
+
+    Every numeric key has a finite lower and upper limit (`ge`/`gt` and `le`/`lt`): they keep the
+    world physical (the arena walls hold the robot up to about 5e4 mm/s) and the work a scenario
+    can ask for bounded. `max_len` bounds a string's length.
+    """
 
     name: str
     kind: str
@@ -284,6 +289,26 @@ class Field:
     le: float | None = None
     lt: float | None = None
     choices: tuple[str, ...] = ()
+    max_len: int | None = None
+
+    @property
+    def numeric(self) -> bool:
+        """Whether the key holds numbers (and so has a range)."""
+        return self.kind in ("float", "int", "floats4", "dir")
+
+    def range_text(self) -> str:
+        """The range in interval notation, e.g. '(0, 20]'."""
+        if self.kind == "dir":
+            return "[0, 255] or a DriveDir name"
+        lo = f"[{_g(self.ge)}" if self.ge is not None else f"({_g(self.gt)}"
+        hi = f"{_g(self.le)}]" if self.le is not None else f"{_g(self.lt)})"
+        return f"{lo}, {hi}"
+
+
+def _g(x: float | None) -> str:
+    """A limit as written in the reference (integers without a fraction)."""
+    assert x is not None
+    return str(int(x)) if float(x).is_integer() else f"{x:g}"
 
 
 def _f(name: str, default: Any = _REQUIRED, **limits: Any) -> Field:
@@ -301,70 +326,100 @@ def _b(name: str, default: bool) -> Field:
     return Field(name, "bool", default)
 
 
+# Limits shared by many keys (mm, degrees, ms)
+POS = {"ge": -100_000.0, "le": 100_000.0}  # a position anywhere within 100 m of the origin
+MOUNT = {"ge": -500.0, "le": 500.0}  # a sensor offset on the 120 mm chassis
+HEIGHT = {"gt": 0.0, "le": 5000.0}
+SIZE = {"gt": 0.0, "le": 100_000.0}
+ANGLE = {"ge": -360.0, "le": 360.0}
+SHADE = {"ge": 0, "le": 255}
+RANGE_MM = {"gt": 0.0, "le": 10_000.0}
+SEED = {"ge": 0, "le": 2**32 - 1}
+MAX_DURATION_MS = 3_600_000.0  # one hour of virtual time (a few minutes of wall time)
+MAX_TEXT = 65_536  # characters in one host text frame
+MAX_ENTRIES = {"obstacles": 200, "tags": 100, "arena.tags": 64, "timeline": 10_000,
+               "faults": 1000}
+"""Most entries of each array of tables (bounds the world's construction and the run's work)."""
+MAX_FILE_BYTES = 8 * 1024 * 1024
+MAX_NESTING = 8  # arrays or inline tables inside each other; the schema needs 1
+
 TOP_FIELDS = (
-    Field("name", "str", None), _i("seed", 1, ge=0), _f("duration_ms", 15000.0, gt=0),
+    Field("name", "str", None, max_len=200), _i("seed", 1, **SEED),
+    _f("duration_ms", 15000.0, gt=0, le=MAX_DURATION_MS),
     Field("profile", "str", None, choices=("seed", "shipped")),
 )
 TOP_TABLES = ("arena", "robot", "drive", "physics", "tof", "camera")
 TOP_ARRAYS = ("obstacles", "tags", "timeline", "faults")
 
 ARENA_FIELDS = (
-    _f("width_mm", 555.0, gt=0), _f("height_mm", 355.0, gt=0), _f("wall_height_mm", 300.0, gt=0),
+    _f("width_mm", 555.0, gt=0, le=20_000), _f("height_mm", 355.0, gt=0, le=20_000),
+    _f("wall_height_mm", 300.0, **HEIGHT),
     Field("layout", "str", "firmware", choices=("firmware", "none")),
-    _f("tag_size_mm", 50.0, gt=0), _f("tag_z_mm", 45.0, gt=0),
+    _f("tag_size_mm", 50.0, gt=0, le=1000), _f("tag_z_mm", 45.0, **HEIGHT),
 )
 TAG_OVERRIDE_FIELDS = (
-    _i("id", ge=0, le=29), _f("x_mm", None), _f("y_mm", None), _f("face_deg", None),
-    _f("z_mm", None, gt=0), _f("size_mm", None, gt=0), _b("enabled", True),
+    _i("id", ge=0, le=29), _f("x_mm", None, **POS), _f("y_mm", None, **POS),
+    _f("face_deg", None, **ANGLE), _f("z_mm", None, **HEIGHT), _f("size_mm", None, gt=0, le=1000),
+    _b("enabled", True),
 )
 TAG_FIELDS = (
-    _i("id", ge=0, le=29), _f("x_mm"), _f("y_mm"), _f("face_deg"),
-    _f("z_mm", None, gt=0), _f("size_mm", None, gt=0),
+    _i("id", ge=0, le=29), _f("x_mm", **POS), _f("y_mm", **POS), _f("face_deg", **ANGLE),
+    _f("z_mm", None, **HEIGHT), _f("size_mm", None, gt=0, le=1000),
 )
 OBSTACLE_FIELDS = (
-    Field("kind", "str", choices=("box", "cylinder")), _f("x_mm"), _f("y_mm"),
-    _f("height_mm", 100.0, gt=0), _f("width_mm", None, gt=0), _f("depth_mm", None, gt=0),
-    _f("yaw_deg", 0.0), _f("radius_mm", None, gt=0), _i("shade", 140, ge=0, le=255),
+    Field("kind", "str", choices=("box", "cylinder")), _f("x_mm", **POS), _f("y_mm", **POS),
+    _f("height_mm", 100.0, **HEIGHT), _f("width_mm", None, **SIZE), _f("depth_mm", None, **SIZE),
+    _f("yaw_deg", 0.0, **ANGLE), _f("radius_mm", None, **SIZE), _i("shade", 140, **SHADE),
 )
 OBSTACLE_KIND_KEYS = {"box": ("width_mm", "depth_mm"), "cylinder": ("radius_mm",)}
-ROBOT_FIELDS = (_f("x_mm", None), _f("y_mm", None), _f("yaw_deg", 0.0))
+ROBOT_FIELDS = (_f("x_mm", None, **POS), _f("y_mm", None, **POS), _f("yaw_deg", 0.0, **ANGLE))
 DRIVE_FIELDS = (
-    _f("linear_speed_mm_s", 500.0, ge=0), _f("yaw_rate_rad_s", 3.0, ge=0),
-    _b("variation", True), _f("gain_min", 0.7, gt=0), _f("gain_max", 1.3, gt=0),
-    _f("coupling", 0.25, ge=0, le=1), _f("vibration", 0.06, ge=0),
-    _f("lag", 0.4, gt=0, le=1), _f("control_step_ms", 20.0, gt=0),
-    _i("seed", None, ge=0), Field("gains", "floats4", None, gt=0),
+    _f("linear_speed_mm_s", 500.0, ge=0, le=5000), _f("yaw_rate_rad_s", 3.0, ge=0, le=50),
+    _b("variation", True), _f("gain_min", 0.7, gt=0, le=10), _f("gain_max", 1.3, gt=0, le=10),
+    _f("coupling", 0.25, ge=0, le=1), _f("vibration", 0.06, ge=0, le=1),
+    _f("lag", 0.4, gt=0, le=1), _f("control_step_ms", 20.0, ge=0.1, le=1000),
+    _i("seed", None, **SEED), Field("gains", "floats4", None, gt=0, le=10),
     Field("cross_terms", "floats4", None, ge=-1, le=1),
 )
-PHYSICS_FIELDS = (_f("step_ms", 1.0, gt=0, le=20), _f("wall_friction", 0.3, ge=0))
+PHYSICS_FIELDS = (_f("step_ms", 1.0, ge=0.1, le=20), _f("wall_friction", 0.3, ge=0, le=10))
 TOF_FIELDS = (
-    _f("x_mm", 40.0), _f("y_mm", 0.0), _f("z_mm", 50.0, gt=0), _f("yaw_deg", 0.0),
-    _f("pitch_deg", 0.0, gt=-90, lt=90), _f("fov_deg", 45.0, gt=0, lt=90),
-    _f("max_range_mm", 1900.0, gt=0), _f("corner_max_range_mm", 1600.0, gt=0),
-    _f("min_range_mm", 20.0, ge=0), _b("noise", True), _f("sigma_near_mm", 6.0, ge=0),
-    _f("sigma_rel", 0.025, ge=0), _f("dropout", 0.1, ge=0, le=1),
-    _b("flip_lr", False), _b("flip_ud", False),
+    _f("x_mm", 40.0, **MOUNT), _f("y_mm", 0.0, **MOUNT), _f("z_mm", 50.0, gt=0, le=1000),
+    _f("yaw_deg", 0.0, **ANGLE), _f("pitch_deg", 0.0, gt=-90, lt=90),
+    _f("fov_deg", 45.0, gt=0, lt=90), _f("max_range_mm", 1900.0, **RANGE_MM),
+    _f("corner_max_range_mm", 1600.0, **RANGE_MM), _f("min_range_mm", 20.0, ge=0, lt=10_000),
+    _b("noise", True), _f("sigma_near_mm", 6.0, ge=0, le=1000), _f("sigma_rel", 0.025, ge=0, le=1),
+    _f("dropout", 0.1, ge=0, le=1), _b("flip_lr", False), _b("flip_ud", False),
 )
 CAMERA_FIELDS = (
-    _f("x_mm", 55.0), _f("y_mm", 0.0), _f("z_mm", 45.0, gt=0),
+    _f("x_mm", 55.0, **MOUNT), _f("y_mm", 0.0, **MOUNT), _f("z_mm", 45.0, gt=0, le=1000),
     _f("pitch_deg", 0.0, gt=-60, lt=60), _f("fov_h_deg", 66.0, gt=0, lt=170),
-    _f("gain", 1.0, gt=0), _f("brightness_noise", 0.0, ge=0), _b("motion_blur", False),
-    _f("exposure_ms", 10.0, ge=0), _i("supersample", 3, ge=1, le=8),
-    _i("background_shade", 60, ge=0, le=255), _i("floor_shade", 95, ge=0, le=255),
-    _i("wall_shade", 170, ge=0, le=255), _i("tag_white", 235, ge=0, le=255),
-    _i("tag_black", 25, ge=0, le=255),
+    _f("gain", 1.0, gt=0, le=100), _f("brightness_noise", 0.0, ge=0, le=255),
+    _b("motion_blur", False), _f("exposure_ms", 10.0, ge=0, le=1000),
+    _i("supersample", 3, ge=1, le=8), _i("background_shade", 60, **SHADE),
+    _i("floor_shade", 95, **SHADE), _i("wall_shade", 170, **SHADE), _i("tag_white", 235, **SHADE),
+    _i("tag_black", 25, **SHADE),
 )
 TIMELINE_FIELDS = (
-    _f("t_ms", ge=0), Field("cmd", "str", choices=COMMANDS),
+    _f("t_ms", ge=0, le=MAX_DURATION_MS), Field("cmd", "str", choices=COMMANDS),
     _f("long", 0.0, ge=-1, le=1), _f("lat", 0.0, ge=-1, le=1), _f("rot", 0.0, ge=-1, le=1),
-    Field("dir", "dir", None), _f("speed", None, ge=-1, le=1), Field("text", "str", None),
+    Field("dir", "dir", None), _f("speed", None, ge=-1, le=1),
+    Field("text", "str", None, max_len=MAX_TEXT),
 )
 COMMAND_KEYS = {"vector": ("long", "lat", "rot"), "control": ("dir", "speed"), "text": ("text",)}
 FAULT_FIELDS = (
-    _f("t_ms", ge=0), Field("device", "str", choices=FAULT_DEVICES),
-    Field("kind", "str", choices=FAULT_KINDS), _f("duration_ms", None, ge=0),
-    _i("count", None, ge=1), _f("probability", None, ge=0, le=1), _i("nth", None, ge=1),
+    _f("t_ms", ge=0, le=MAX_DURATION_MS), Field("device", "str", choices=FAULT_DEVICES),
+    Field("kind", "str", choices=FAULT_KINDS), _f("duration_ms", None, ge=0, le=MAX_DURATION_MS),
+    _i("count", None, ge=1, le=1_000_000_000), _f("probability", None, ge=0, le=1),
+    _i("nth", None, ge=1, le=1_000_000_000),
 )
+
+SCHEMA: dict[str, tuple[Field, ...]] = {
+    "": TOP_FIELDS, "arena": ARENA_FIELDS, "arena.tags": TAG_OVERRIDE_FIELDS, "robot": ROBOT_FIELDS,
+    "drive": DRIVE_FIELDS, "physics": PHYSICS_FIELDS, "tof": TOF_FIELDS, "camera": CAMERA_FIELDS,
+    "obstacles": OBSTACLE_FIELDS, "tags": TAG_FIELDS, "timeline": TIMELINE_FIELDS,
+    "faults": FAULT_FIELDS,
+}
+"""Every table of a scenario file (dotted name; "" is the top level) and its keys."""
 
 
 # ---------------------------------------------------------------- reader
@@ -384,11 +439,11 @@ class _Reader:
         self.lines = key_lines(text)
         self.source = source
 
-    def fail(self, path: Path, value: Any, problem: str) -> None:
-        """Raise a ScenarioError for `path`."""
-        line = line_of(self.lines, path)
+    def fail(self, path: Path, value: Any, problem: str, at: Path | None = None) -> None:
+        """Raise a ScenarioError for `path` (on the line of `at`, when given)."""
+        line = line_of(self.lines, path if at is None else at)
         where = f"{self.source}:{line if line is not None else '?'}"
-        shown = "<missing>" if value is _REQUIRED else repr(value)
+        shown = "<missing>" if value is _REQUIRED else _shown(value)
         raise ScenarioError(f"{where}: {_dotted(path)} = {shown}: {problem}",
                             key=_dotted(path), value=None if value is _REQUIRED else value,
                             line=line, source=self.source)
@@ -405,9 +460,13 @@ class _Reader:
         return {f.name: self.value(raw, path, f) for f in fields}
 
     def array(self, raw: Any, path: Path) -> list[Any]:
-        """An array of tables."""
+        """An array of tables, at most MAX_ENTRIES of them."""
         if not isinstance(raw, list):
             self.fail(path, raw, "must be an array of tables ([[...]])")
+        most = MAX_ENTRIES[_dotted(path)]
+        if len(raw) > most:
+            self.fail(path, f"<{len(raw)} entries>", f"at most {most} entries (a bound on the "
+                      f"world's construction and the run's work)", at=path + (most,))
         return raw
 
     def value(self, raw: dict[str, Any], path: Path, f: Field) -> Any:
@@ -422,7 +481,7 @@ class _Reader:
             if not (isinstance(v, list) and len(v) == 4 and all(_is_number(x) for x in v)):
                 self.fail(key_path, v, "must be an array of 4 numbers")
             for x in v:
-                self._limits(key_path, v, float(x), f)
+                self._number(key_path, v, x, f)
             return tuple(float(x) for x in v)
         if f.kind == "dir":
             return self._dir(key_path, v)
@@ -435,23 +494,32 @@ class _Reader:
                 self.fail(key_path, v, "must be a string")
             if f.choices and v not in f.choices:
                 self.fail(key_path, v, f"must be one of {', '.join(f.choices)}")
+            if f.max_len is not None and len(v) > f.max_len:
+                self.fail(key_path, v, f"at most {f.max_len} characters, not {len(v)}")
             return v
         if f.kind == "int":
             if isinstance(v, bool) or not isinstance(v, int):
-                self.fail(key_path, v, "must be an integer")
+                self.fail(key_path, v, f"must be an integer in {f.range_text()}")
             self._limits(key_path, v, v, f)
             return v
-        if not _is_number(v) or not math.isfinite(v):
-            self.fail(key_path, v, "must be a finite number")
-        self._limits(key_path, v, float(v), f)
+        if not _is_number(v):
+            self.fail(key_path, v, f"must be a number in {f.range_text()}")
+        self._number(key_path, v, v, f)
         return float(v)
 
-    def _limits(self, path: Path, shown: Any, x: float, f: Field) -> None:
+    def _number(self, path: Path, shown: Any, x: int | float, f: Field) -> None:
+        """A finite number within the field's limits (ints are compared exactly, never
+        converted first: 10**400 is out of range, not an OverflowError)."""
+        if isinstance(x, float) and not math.isfinite(x):
+            self.fail(path, shown, f"must be a finite number in {f.range_text()}")
+        self._limits(path, shown, x, f)
+
+    def _limits(self, path: Path, shown: Any, x: int | float, f: Field) -> None:
         """Check the numeric limits of a field."""
-        for bound, ok, text in ((f.ge, lambda b: x >= b, ">="), (f.gt, lambda b: x > b, ">"),
-                                (f.le, lambda b: x <= b, "<="), (f.lt, lambda b: x < b, "<")):
+        for bound, ok in ((f.ge, lambda b: x >= b), (f.gt, lambda b: x > b),
+                          (f.le, lambda b: x <= b), (f.lt, lambda b: x < b)):
             if bound is not None and not ok(bound):
-                self.fail(path, shown, f"must be {text} {bound:g}")
+                self.fail(path, shown, f"must be in {f.range_text()}")
 
     def _dir(self, path: Path, v: Any) -> int:
         """A DriveDir name (case-insensitive) or a number 0..255 (the wire's u8)."""
@@ -472,11 +540,21 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
+def _shown(value: Any, most: int = 80) -> str:
+    """`repr(value)`, cut to `most` characters (a bad value may be a 5,000-deep list)."""
+    try:
+        text = repr(value)
+    except (RecursionError, ValueError):  # too deep, or an int too long to print
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= most else text[: most - 3] + "..."
+
+
 # ---------------------------------------------------------------- building
 
 def parse_scenario(text: str, name: str = "scenario", source: str | None = None) -> Scenario:
     """Parse and validate scenario TOML text; `name` is used when the file sets none."""
     source = source or name
+    _check_nesting(text, source)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -486,6 +564,9 @@ def parse_scenario(text: str, name: str = "scenario", source: str | None = None)
             else None
         raise ScenarioError(f"{source}:{line or '?'}: TOML syntax error: {exc} in {shown!r}",
                             value=shown, line=line, source=source) from None
+    except RecursionError:  # nesting the scan above did not see (it skips strings)
+        raise ScenarioError(f"{source}:?: arrays or inline tables nested too deeply",
+                            source=source) from None
     r = _Reader(text, source)
     top = r.table(raw, (), TOP_FIELDS, TOP_TABLES + TOP_ARRAYS)
     arena = _arena(r, raw.get("arena", {}))
@@ -497,7 +578,7 @@ def parse_scenario(text: str, name: str = "scenario", source: str | None = None)
         robot=_robot(r, raw.get("robot", {}), arena),
         drive=_drive(r, raw.get("drive", {})),
         physics=_physics(r, raw.get("physics", {})),
-        tof=ToFSpec(**r.table(raw.get("tof", {}), ("tof",), TOF_FIELDS)),
+        tof=_tof(r, raw.get("tof", {})),
         camera=CameraSpec(**r.table(raw.get("camera", {}), ("camera",), CAMERA_FIELDS)),
         obstacles=tuple(_obstacle(r, o, ("obstacles", i))
                         for i, o in enumerate(r.array(raw.get("obstacles", []), ("obstacles",)))),
@@ -540,6 +621,15 @@ def _drive(r: _Reader, raw: Any) -> DriveSpec:
     if v["gain_min"] > v["gain_max"]:
         r.fail(("drive", "gain_min"), v["gain_min"], f"must be <= gain_max ({v['gain_max']:g})")
     return DriveSpec(**v)
+
+
+def _tof(r: _Reader, raw: Any) -> ToFSpec:
+    """The [tof] table; the minimum range must lie below both maximum ranges."""
+    v = r.table(raw, ("tof",), TOF_FIELDS)
+    for top in ("max_range_mm", "corner_max_range_mm"):
+        if v["min_range_mm"] >= v[top]:
+            r.fail(("tof", "min_range_mm"), v["min_range_mm"], f"must be < {top} ({v[top]:g})")
+    return ToFSpec(**v)
 
 
 def _physics(r: _Reader, raw: Any) -> PhysicsSpec:
@@ -605,6 +695,9 @@ def _faults(r: _Reader, raw: Any, duration_ms: float) -> tuple[FaultSpec, ...]:
         path: Path = ("faults", i)
         v = r.table(item, path, FAULT_FIELDS)
         _check_time(r, path, v["t_ms"], last, duration_ms)
+        if v["kind"] == "power_loss" and v["device"] == "bus":
+            r.fail(path + ("device",), "bus", "a power_loss fault needs a device: "
+                   f"{', '.join(d for d in FAULT_DEVICES if d != 'bus')}")
         last = v["t_ms"]
         faults.append(FaultSpec(**v))
     return tuple(faults)
@@ -618,10 +711,35 @@ def _check_time(r: _Reader, path: Path, t_ms: float, last: float, duration_ms: f
         r.fail(path + ("t_ms",), t_ms, f"must be <= duration_ms ({duration_ms:g})")
 
 
+def _check_nesting(text: str, source: str) -> None:
+    """Reject arrays or inline tables nested deeper than MAX_NESTING, naming the line."""
+    number = line_deeper_than(text, MAX_NESTING)
+    if number is not None:
+        raise ScenarioError(f"{source}:{number}: arrays or inline tables nested more than "
+                            f"{MAX_NESTING} deep (the schema needs 1)", line=number, source=source)
+
+
 def load_scenario(path: str | FsPath) -> Scenario:
-    """Read and validate a scenario file."""
+    """Read and validate a scenario file (UTF-8, at most MAX_FILE_BYTES)."""
     p = FsPath(path)
-    return parse_scenario(p.read_text(encoding="utf-8"), name=p.stem, source=str(p))
+    try:
+        size = p.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ScenarioError(f"{p}: {size} bytes: a scenario file may have at most "
+                                f"{MAX_FILE_BYTES} bytes", value=size, source=str(p))
+        data = p.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"{p}: cannot read the scenario: {exc.strerror or exc}",
+                            source=str(p)) from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        bad = data[exc.start:exc.end]
+        raise ScenarioError(f"{p}:{line}: not UTF-8 text: byte {bad.hex(' ')} at offset "
+                            f"{exc.start} (TOML files are UTF-8)", value=bad, line=line,
+                            source=str(p)) from None
+    return parse_scenario(text, name=p.stem, source=str(p))
 
 
 def default_scenario() -> Scenario:

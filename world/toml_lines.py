@@ -52,7 +52,12 @@ def _key_end(line: str) -> int:
 
 def _open_brackets(value: str) -> int:
     """Net count of '[' and '{' outside strings and comments in a value fragment."""
-    depth, quote, i = 0, "", 0
+    return _brackets(value)[0]
+
+
+def _brackets(value: str, depth: int = 0) -> tuple[int, int]:
+    """Depth after a value fragment that starts at `depth`, and the deepest point within it."""
+    deepest, quote, i = depth, "", 0
     while i < len(value):
         ch = value[i]
         if quote:
@@ -66,10 +71,43 @@ def _open_brackets(value: str) -> int:
             break
         elif ch in "[{":
             depth += 1
+            deepest = max(deepest, depth)
         elif ch in "]}":
             depth -= 1
         i += 1
-    return depth
+    return depth, deepest
+
+
+def line_deeper_than(text: str, limit: int) -> int | None:
+    """First line where arrays or inline tables nest more than `limit` deep (None: nowhere).
+
+    Scans without parsing, so a value nested thousands deep is found before tomllib recurses.
+    """
+    skip_until: str | None = None
+    depth = 0
+    for number, raw in enumerate(text.splitlines(), start=1):
+        if skip_until is not None:
+            if skip_until in raw:
+                skip_until = None
+            continue
+        line = raw.strip()
+        if depth == 0:
+            if not line or line.startswith("#") or line.startswith("["):
+                continue  # blank, comment or table header
+            eq = _key_end(line)
+            if eq < 0:
+                continue
+            line = line[eq + 1 :].strip()
+            for triple in ('"""', "'''"):
+                if line.startswith(triple) and line.count(triple) == 1:
+                    skip_until = triple
+            if skip_until is not None:
+                continue
+        depth, deepest = _brackets(line, depth)
+        depth = max(depth, 0)
+        if deepest > limit:
+            return number
+    return None
 
 
 def key_lines(text: str) -> dict[Path, int]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from emu.assembly import build_robot
@@ -39,11 +41,12 @@ def test_a_fault_the_bus_cannot_arm_is_a_clear_error(tmp_path, capsys):
         "addr_nack", "power_loss"))
     assert main(["run", "--quiet", "--scenario", str(bad)]) == 2
     err = capsys.readouterr().err
-    assert "faults[0] (bus power_loss at 1000.0 ms)" in err and "needs a device" in err
+    # the scenario reader rejects it, on its line, before anything is built
+    assert f"{bad}:6: faults[0].device = 'bus'" in err and "needs a device" in err
 
 
 def test_build_robot_reports_the_bad_fault():
-    sc = parse_scenario(FAULTY.replace('device = "pca9685"', 'device = "bus"').replace(
-        "addr_nack", "power_loss"), "bad")
+    sc = parse_scenario(FAULTY, "bad")
+    bad = dataclasses.replace(sc.faults[0], device="bus", kind="power_loss")
     with pytest.raises(ValueError, match="needs a device"):
-        build_robot(sc)
+        build_robot(dataclasses.replace(sc, faults=(bad,)))
