@@ -48,6 +48,8 @@ def register(subparsers: Any) -> None:
     g.add_argument("--fix", action="append", default=[], metavar="NAME",
                    help="turn a hazard fix option on (repeatable; bugbot-emu run --fix list)")
     g.add_argument("--robot-seed", type=int, default=None, help="the scenario's seed override")
+    g.add_argument("--profile", default=None,
+                   help="firmware build profile (services/profiles.py; default: the scenario's)")
     g.add_argument("--rig", metavar="MODULE:FUNCTION",
                    help="called with the built robot before it boots (a test rig)")
     g.add_argument("--snapshot", choices=("auto", "fork", "scratch"), default="auto",
@@ -143,7 +145,7 @@ def cmd_explore_robot(args: argparse.Namespace) -> int:
         check = load_callable(args.check) if args.check else None
         rig = load_callable(args.rig) if args.rig else None
         target = RobotTarget(args.scenario, tuple(fixes), args.robot_seed, args.after_ms,
-                             args.window_ms, check, rig)
+                             args.window_ms, check, rig, profile=args.profile)
     except (ProgramError, ValueError) as e:
         raise CliError(str(e)) from e
     known = {k.name for k in KNOWN_FINDINGS} | {"known"}
@@ -234,7 +236,8 @@ def cmd_replay_robot(args: argparse.Namespace) -> int:
         run = rep.run(monitors=monitors, base_dir=os.path.dirname(os.path.abspath(args.file)))
     except (ProgramError, ValueError) as e:
         raise CliError(str(e)) from e
-    print(f"robot: scenario {rep.scenario or 'default'}  fixes {','.join(rep.fixes) or 'none'}"
+    print(f"robot: scenario {rep.scenario or 'default'}  profile {rep.profile or 'default'}  "
+          f"fixes {','.join(rep.fixes) or 'none'}"
           f"  window {rep.after_ms:g}+{rep.window_ms:g} ms  choices: {len(rep.log)}")
     print(run)
     if recorder is not None:

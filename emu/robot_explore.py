@@ -84,7 +84,8 @@ class RobotTarget:
     ``scenario``: a TOML path (None: the built-in default). ``check(robot)`` returns False or
     raises AssertionError when the robot's state is wrong after the window. ``rig(robot)`` may
     change the built robot before it boots (e.g. add a task), as a test bench would.
-    ``monitors``: factories of extra monitors, made when the window starts.
+    ``monitors``: factories of extra monitors, made when the window starts. ``profile``
+    names the firmware build (services/profiles.py; None: the scenario's, then the default).
     """
 
     scenario: str | None = None
@@ -95,6 +96,7 @@ class RobotTarget:
     check: Callable[[Any], Any] | None = None
     rig: Callable[[Any], Any] | None = None
     monitors: tuple[Callable[[], Any], ...] = ()
+    profile: str | None = None
 
     def __post_init__(self) -> None:
         if self.after_ms < 0:
@@ -103,6 +105,9 @@ class RobotTarget:
             raise ValueError(f"window_ms must be > 0, not {self.window_ms}")
         from services.fixes import FirmwareFixes
         FirmwareFixes.of(self.fixes)  # names every unknown fix option
+        if self.profile is not None:
+            from services.profiles import profile_of
+            profile_of(self.profile)  # names an unknown profile
         object.__setattr__(self, "fixes", tuple(self.fixes))
 
     @property
@@ -113,8 +118,9 @@ class RobotTarget:
         """The robot (not booted) with ``strategy`` answering from boot."""
         from emu.assembly import build_robot
         from services.fixes import FirmwareFixes
+        kw: dict[str, Any] = {} if self.profile is None else {"profile": self.profile}
         robot = build_robot(self.load_scenario(), seed=self.seed,
-                            fixes=FirmwareFixes.of(self.fixes), strategy=strategy)
+                            fixes=FirmwareFixes.of(self.fixes), strategy=strategy, **kw)
         if self.rig is not None:
             self.rig(robot)
         return robot
@@ -129,7 +135,8 @@ class RobotTarget:
 
     def describe(self) -> str:
         fixes = ", ".join(self.fixes) or "none"
-        return (f"robot (scenario {self.scenario or 'default'}, fixes {fixes}, window "
+        prof = f", profile {self.profile}" if self.profile else ""
+        return (f"robot (scenario {self.scenario or 'default'}{prof}, fixes {fixes}, window "
                 f"{self.after_ms:g}+{self.window_ms:g} ms)")
 
     # the same API as programs: emu.explore.explore(target, ...) comes here
@@ -829,6 +836,7 @@ class RobotReplay:
     window_ms: float = 500.0
     rig: str | None = None
     check: str | None = None
+    profile: str | None = None
     root: str | None = None
     max_delay_us: int = DEFAULT_MAX_DELAY_US
     detectors: dict[str, Any] | None = None
@@ -853,7 +861,8 @@ class RobotReplay:
         return cls(log=[tuple(e) for e in res.log], scenario=t.scenario, fixes=list(t.fixes),
                    robot_seed=t.seed, after_ms=t.after_ms, window_ms=t.window_ms,
                    rig=program_spec(t.rig) if t.rig else None,
-                   check=program_spec(t.check) if t.check else None, root=root,
+                   check=program_spec(t.check) if t.check else None, profile=t.profile,
+                   root=root,
                    max_delay_us=spec.max_delay_us, detectors=spec.detectors,
                    fail_on=spec.fail_on, accept=[a.to_json() for a in spec.accept],
                    accept_names={json.dumps(a.to_json(), sort_keys=True): n
@@ -870,7 +879,8 @@ class RobotReplay:
             "program": "robot",
             "robot": {"scenario": self.scenario, "fixes": list(self.fixes),
                       "seed": self.robot_seed, "after_ms": self.after_ms,
-                      "window_ms": self.window_ms, "rig": self.rig, "check": self.check},
+                      "window_ms": self.window_ms, "rig": self.rig, "check": self.check,
+                      "profile": self.profile},
             "root": self.root, "max_delay_us": self.max_delay_us, "detectors": self.detectors,
             "fail_on": self.fail_on, "accept": self.accept, "accept_names": self.accept_names,
             "finding": self.finding, "event_hash": self.event_hash, "runs": self.runs,
@@ -895,7 +905,7 @@ class RobotReplay:
         return cls(log=log, scenario=r.get("scenario"), fixes=list(r.get("fixes", [])),
                    robot_seed=r.get("seed"), after_ms=float(r.get("after_ms", 4000.0)),
                    window_ms=float(r.get("window_ms", 500.0)), rig=r.get("rig"),
-                   check=r.get("check"), root=d.get("root"),
+                   check=r.get("check"), profile=r.get("profile"), root=d.get("root"),
                    max_delay_us=int(d.get("max_delay_us", DEFAULT_MAX_DELAY_US)),
                    detectors=d.get("detectors"), fail_on=d.get("fail_on", "error"),
                    accept=list(d.get("accept", [])),
@@ -936,7 +946,7 @@ class RobotReplay:
         rig = load_callable(self.rig, self.root) if self.rig else None
         check = load_callable(self.check, self.root) if self.check else None
         return RobotTarget(scenario, tuple(self.fixes), self.robot_seed, self.after_ms,
-                           self.window_ms, check, rig)
+                           self.window_ms, check, rig, profile=self.profile)
 
     def spec(self, base_dir: str | None = None) -> WindowSpec:
         accept = tuple(Accept(**a) for a in self.accept)

@@ -89,3 +89,32 @@ def current_firmware_of(robot: Any) -> Any:
 def no_hold_over_500us(robot: Any) -> bool:
     """A check some PCT schedules fail: no hold longer than 500 µs in the window."""
     return all(not (kind == "delay" and a > 500) for _i, kind, a in robot.kernel.choice_log)
+
+
+GRID_READER = ("lidarProj", 4096, 2, 0)  # a LidarProjector stand-in: core 0, priority 2
+GRID_PERIOD_MS = 33  # one ToF frame at 30 Hz
+
+
+def grid_reader_rig(robot: Any) -> None:
+    """Add a LidarProjector-like reader (not instantiated in the firmware): every frame period
+    it copies the LidarService grid and reads its generation through the service's accessors
+    (each under the service's ``mux_``), as the projector's consumer would."""
+    app = robot.app
+
+    def reader(_arg: Any) -> None:
+        fw = current_firmware()
+        while fw is None or getattr(fw, "lidar", None) is None:
+            vTaskDelay(pdMS_TO_TICKS(10))
+            fw = current_firmware()
+        grid = [0] * 64
+        last = [xTaskGetTickCount()]
+        while True:
+            if fw.lidar.get_grid(grid):
+                fw.lidar.generation()
+            xTaskDelayUntil(last, pdMS_TO_TICKS(GRID_PERIOD_MS))
+
+    def rigged() -> None:
+        name, stack, prio, core = GRID_READER
+        xTaskCreatePinnedToCore(reader, name, stack, None, prio, None, core)
+        app()
+    robot.app = rigged

@@ -122,10 +122,12 @@ def test_an_interleaved_write_is_reported_as_observed():
 # ---------------------------------------------------------------------- the robot (H13)
 
 QUIET = ["H2", "H5", "H7", "H12"]  # the other known findings (H13 is what is looked for)
+SHIPPED = "shipped"  # the public main.cpp's build: no PoseService (the rigs stand in for it)
 
 
 def test_h13_is_reported_on_the_robot_with_a_second_pose_writer():
-    t = RobotTarget(fixes=("h2",), after_ms=4000, window_ms=60, rig=atomic_pose_writer_rig)
+    t = RobotTarget(fixes=("h2",), after_ms=4000, window_ms=60, rig=atomic_pose_writer_rig,
+                    profile=SHIPPED)
     res = explore_robot(t, runs=3, accept=QUIET, minimize_failure=False)
     assert res.failed and res.runs == 1, res  # on the nominal schedule
     f = res.finding
@@ -137,7 +139,7 @@ def test_h13_is_reported_on_the_robot_with_a_second_pose_writer():
 
 def test_fix_h13_with_an_atomic_writer_is_quiet_on_the_robot():
     t = RobotTarget(fixes=("h2", "h13"), after_ms=4000, window_ms=60,
-                    rig=atomic_pose_writer_rig)
+                    rig=atomic_pose_writer_rig, profile=SHIPPED)
     res = explore_robot(t, runs=4, accept=QUIET)
     assert not res.failed, res
 
@@ -145,7 +147,8 @@ def test_fix_h13_with_an_atomic_writer_is_quiet_on_the_robot():
 def test_the_pose_service_like_writer_is_a_split_too():
     """PoseService's own get -> update (core 1, priority 2): odom preempts it in the gap; odom's
     split is not predicted, as the lower-priority writer on its core cannot run in its gap."""
-    t = RobotTarget(fixes=("h2", "h13"), after_ms=4000, window_ms=60, rig=pose_writer_rig)
+    t = RobotTarget(fixes=("h2", "h13"), after_ms=4000, window_ms=60, rig=pose_writer_rig,
+                    profile=SHIPPED)
     res = explore_robot(t, runs=2, accept=QUIET, minimize_failure=False)
     assert res.failed and res.finding.kind == "atomicity"
     assert res.finding.tasks == ("pose", "odom")
@@ -153,6 +156,6 @@ def test_the_pose_service_like_writer_is_a_split_too():
 
 @pytest.mark.parametrize("fixes", [(), ("h2",)])
 def test_h13_is_quiet_on_the_robot_without_the_rig(fixes):
-    t = RobotTarget(fixes=fixes, after_ms=4000, window_ms=60)
+    t = RobotTarget(fixes=fixes, after_ms=4000, window_ms=60, profile=SHIPPED)
     res = explore_robot(t, runs=2, accept=QUIET)
     assert not res.failed, res

@@ -35,7 +35,7 @@ from tests.races.robot_rigs import no_hold_over_500us
 ROOT = Path(__file__).resolve().parents[2]
 needs_fork = pytest.mark.skipif(not fork_available(), reason="this platform does not fork")
 
-SHORT = RobotTarget(after_ms=4000, window_ms=40)
+SHORT = RobotTarget(after_ms=4000, window_ms=40, profile="shipped")
 PARAMS = {"seed": 3, "depth": 3, "k": 400, "max_delay_us": 1000}  # k: the window has ~460
 
 
@@ -144,7 +144,7 @@ def test_a_plain_accept_rule_is_counted_under_its_pattern():
 
 @needs_fork
 def test_the_result_does_not_depend_on_the_worker_count():
-    t = RobotTarget(after_ms=4000, window_ms=40, check=no_hold_over_500us)
+    t = RobotTarget(after_ms=4000, window_ms=40, check=no_hold_over_500us, profile="shipped")
     kw = dict(runs=12, detectors=None, minimize_failure=False, keep_hashes=True)
     one = explore_robot(t, jobs=1, **kw)
     two = explore_robot(t, jobs=2, **kw)
@@ -176,7 +176,7 @@ def raising_check(robot) -> bool:
                                           (raising_check, "RuntimeError: a bug in the check")],
                          ids=["crash", "hang", "raise"])
 def test_a_failing_child_is_reported_not_waited_for(check, expect):
-    t = RobotTarget(after_ms=4000, window_ms=20, check=check)
+    t = RobotTarget(after_ms=4000, window_ms=20, check=check, profile="shipped")
     res = explore_robot(t, runs=3, detectors=None, timeout_s=2.0)
     assert res.failed and res.finding.kind == "child_crash" and res.runs == 1
     assert expect in res.finding.message
@@ -194,7 +194,7 @@ def writes_a_marker(robot) -> bool:
 
 @needs_fork
 def test_each_child_has_its_own_littlefs():
-    t = RobotTarget(after_ms=4000, window_ms=20, check=writes_a_marker)
+    t = RobotTarget(after_ms=4000, window_ms=20, check=writes_a_marker, profile="shipped")
     spec = WindowSpec(t, None)
     r = make_runner(spec, 1, "fork")
     try:
