@@ -55,6 +55,9 @@ def register(subparsers: Any) -> None:
     g.add_argument("--snapshot", choices=("auto", "fork", "scratch"), default="auto",
                    help="fork children from one boot per worker (default where available) or "
                    "run every schedule from scratch")
+    g.add_argument("--cluster", metavar="ADDRESS",
+                   help="run the -j workers as Ray actors at this address ('auto', 'local', "
+                   "'ray://host:10001'; needs the optional ray package)")
     g.add_argument("--timeout-s", type=float, default=600.0,
                    help="wall-clock limit of one forked schedule (a hung child is killed)")
     p.set_defaults(func=cmd_explore)
@@ -158,8 +161,12 @@ def cmd_explore_robot(args: argparse.Namespace) -> int:
                       seed=args.seed, detectors=dets, accept=accept, fail_on=args.fail_on,
                       max_delay_us=args.max_delay_us, minimize_failure=not args.no_minimize,
                       jobs=args.jobs, progress=bar, snapshot=args.snapshot,
-                      timeout_s=args.timeout_s)
+                      timeout_s=args.timeout_s, cluster=args.cluster)
     except ValueError as e:
+        raise CliError(str(e)) from e
+    except RuntimeError as e:  # emu.cluster.ClusterUnavailable: Ray missing or not starting
+        if type(e).__name__ != "ClusterUnavailable":
+            raise
         raise CliError(str(e)) from e
     finally:
         bar.close()

@@ -661,14 +661,16 @@ def explore_robot(target: RobotTarget, *, runs: int = 100,
                   jobs: int = 1, snapshot: str = "auto",
                   progress: Callable[[int, int], None] | None = None,
                   timeout_s: float | None = DEFAULT_TIMEOUT_S, keep_hashes: bool = False,
-                  **ignored: Any) -> RobotExploreResult:
+                  cluster: str | None = None, **ignored: Any) -> RobotExploreResult:
     """Run up to ``runs`` robot schedules; stop at the first failure and minimize it.
 
     Run 0 is the nominal window; run *r* uses ``make_strategy(strategy, r)`` over the window's
     choice points. ``accept``: Accept rules, :class:`KnownFinding` s, their names ("H5") or
     "known" (every known finding whose fix is off); the result counts what each accepted.
     ``jobs`` workers, each booting once (``snapshot="fork"``) or every schedule ("scratch").
-    The result is the same whatever ``jobs`` and ``snapshot``.
+    The result is the same whatever ``jobs`` and ``snapshot``. ``cluster``: a Ray address
+    ("auto", "local", "ray://host:10001"): ``jobs`` Ray actors instead of local workers
+    (:mod:`emu.cluster`; needs the optional ``ray`` package).
     """
     unknown = set(ignored) - {"until_ms", "check", "program", "kernel_seed"}
     if unknown:
@@ -683,8 +685,14 @@ def explore_robot(target: RobotTarget, *, runs: int = 100,
     spec = WindowSpec(target, cfg, rules, tuple(names.items()), fail_on, max_delay_us,
                       strategy)
     mode = resolve_mode(snapshot)
-    runner = make_runner(spec, jobs, mode, timeout_s)
-    n_workers = jobs if isinstance(runner, PoolRunner) else 1
+    runner: Any
+    if cluster is not None:
+        from emu.cluster import RayRunner
+        runner = RayRunner(spec, jobs, cluster, mode, timeout_s)
+        n_workers = jobs
+    else:
+        runner = make_runner(spec, jobs, mode, timeout_s)
+        n_workers = jobs if isinstance(runner, PoolRunner) else 1
     counts: dict[str, int] = {}
     warnings: dict[tuple[str, tuple[str, ...]], Finding] = {}
     hashes: list[str] = []
