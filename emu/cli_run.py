@@ -27,6 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trace", metavar="PATH", help="write a trace of the run (.perfetto-trace, "
                    ".json or .vcd by extension, or the native format otherwise)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--summary-json", metavar="PATH", help="also write the whole summary as JSON")
+    p.add_argument("--plot", metavar="PNG", help="draw the true and estimated trajectories, the "
+                   "tag sightings and the final occupancy map into one PNG")
     p.set_defaults(func=run_command)
 
 

@@ -423,6 +423,8 @@ class Firmware:
         self.ws.on_control(on_control)
         self.ws.on_motion_vec(on_vector)
         self.wifi.sleep_guard = sleeping
+        if self.fixes.h6:  # fix h6: WiFiService's vector callback keeps the calibration guard
+            self.wifi.calib_guard = self.calibration_running
         s = cfg.system
         if self.projector is not None:
             self.wifi.scan_telemetry = ScanTelemetry(self.projector, self.occ_map, self.pose)

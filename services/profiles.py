@@ -33,7 +33,7 @@ PROFILES: dict[str, FirmwareProfile] = {p.name: p for p in (
 )}
 """The profiles by name."""
 
-DEFAULT_PROFILE = "shipped"  # becomes "seed" once every seed flow runs
+DEFAULT_PROFILE = "seed"
 
 
 def profile_of(name: str | None) -> FirmwareProfile:

@@ -91,6 +91,7 @@ class WiFiService:
         self.lidar_hz = 0
         self.scan_telemetry: Any = None  # seed profile: services.scan_telemetry.ScanTelemetry
         self.sleep_guard: Callable[[], bool] = lambda: False
+        self.calib_guard: Callable[[], bool] | None = None  # fix h6: main.cpp's check
         self.stats = TelemetryStats()
 
     # ---- configuration --------------------------------------------------------------------
@@ -173,8 +174,10 @@ class WiFiService:
             if not guard():
                 motion.set_command(d, speed)
 
+        calib = self.calib_guard  # None in the firmware: no calibration guard here (H6)
+
         def on_vector(lon: float, lat: float, rot: float) -> None:
-            if not guard():  # no calibration guard here (H6)
+            if not guard() and not (calib is not None and calib()):
                 motion.set_command_vec(lon, lat, rot)
 
         ws.on_control(on_control)

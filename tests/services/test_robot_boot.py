@@ -77,7 +77,9 @@ def scenario(commands: bool) -> Any:
 
 def run_robot(fixes: FirmwareFixes, commands: bool) -> Run:
     watch = BusWatch()
-    robot = build_robot(scenario(commands), fixes=fixes, monitors=[watch])
+    # the shipped firmware (main.cpp): its boot log and IMU-only pose; the seed profile's flows
+    # are tests/robot/test_seed_flows.py
+    robot = build_robot(scenario(commands), fixes=fixes, monitors=[watch], profile="shipped")
     robot.run(until_ms=TURN_FROM_MS - 100)
     fw = robot.app.firmware
     wrap = lambda a: (a + math.pi) % (2 * math.pi) - math.pi  # noqa: E731
