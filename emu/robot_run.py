@@ -78,18 +78,26 @@ def run_robot(args: argparse.Namespace, out: TextIO | None = None) -> int:
     except ValueError as e:  # a scenario fault the bus cannot arm
         raise CliError(f"bad scenario {args.scenario or 'default'}: {e}") from e
     duration = args.duration_ms if args.duration_ms is not None else scenario.duration_ms
+    from emu.run_figures import SAMPLE_MS, PoseTrack
+    track = PoseTrack()
+    steps = max(1, math.ceil(duration / SAMPLE_MS))
     t0 = time.perf_counter()
     try:
-        for i in range(1, SLICES + 1):
-            robot.run(until_ms=duration * i / SLICES)
-            if not args.quiet:
-                progress(i / SLICES, robot.kernel.now_ns / 1e6, time.perf_counter() - t0)
+        shown = 0
+        for i in range(1, steps + 1):
+            robot.run(until_ms=min(duration, i * SAMPLE_MS))
+            track.sample(robot)
+            if not args.quiet and i * SLICES // steps > shown:
+                shown = i * SLICES // steps
+                progress(i / steps, robot.kernel.now_ns / 1e6, time.perf_counter() - t0)
             if robot.kernel.ended:
                 break
         wall = time.perf_counter() - t0
         if not args.quiet:
             sys.stderr.write("\n")
         print_summary(robot, summary, duration, wall, out)
+        print_figures(robot, summary, track, duration, wall, out,
+                      getattr(args, "summary_json", None), getattr(args, "plot", None))
         if recorder is not None:
             finish_recorder(recorder, args.trace, out)
     finally:
@@ -180,9 +188,11 @@ def print_summary(robot: Any, summary: RunSummary, duration_ms: float, wall: flo
     else:
         turned = math.degrees(truth.yaw_rad) - sc.robot.yaw_deg  # the IMU yaw starts at 0
         err = wrap_deg(est[2] - turned)
+        what = ("the shipped firmware publishes IMU yaw only, x/y stay 0"
+                if robot.profile == "shipped" else "PoseBus: the EKF's x/y/yaw and odom's yaw")
         p(f"  estimated  x {est[0]:8.1f} mm  y {est[1]:8.1f} mm  yaw {est[2]:8.2f} deg "
-          f"(true turn since boot {wrap_deg(turned):+.2f} deg, yaw error {err:+.2f} deg; the "
-          f"firmware publishes IMU yaw only, x/y stay 0)")
+          f"(true turn since boot {wrap_deg(turned):+.2f} deg, yaw error {err:+.2f} deg; "
+          f"{what})")
 
 
 def imu_ready_line(robot: Any, now_ns: int) -> str:
@@ -201,3 +211,36 @@ def imu_ready_line(robot: Any, now_ns: int) -> str:
 def wrap_deg(a: float) -> float:
     """An angle in degrees wrapped to [-180, 180)."""
     return (a + 180.0) % 360.0 - 180.0
+
+
+def print_figures(robot: Any, summary: RunSummary, track: Any, duration_ms: float, wall: float,
+                  out: TextIO, json_path: str | None, plot_path: str | None) -> None:
+    """Pose error over time, tags, packets by kind, map agreement; the JSON and the plot."""
+    import json
+
+    from emu.run_figures import plot_run, summary_dict
+    d = summary_dict(robot, summary, track, duration_ms, wall)
+    p = lambda *a: print(*a, file=out)  # noqa: E731
+    ps = d["pose"]
+    p(f"\nPose error over time (published vs true, every {ps['sample_ms']} ms):")
+    p(f"  RMS position error {ps['rms_error_mm']:.1f} mm over the run, "
+      f"{ps['rms_error_mm_since_camera']:.1f} mm from the first camera frame "
+      f"({ps['camera_from_ms']:.0f} ms); RMS yaw error {ps['rms_yaw_error_deg']:.2f} deg")
+    if "final_error" in ps:
+        ex, ey, eyaw = ps["final_error"]
+        p(f"  final error x {ex:+.1f} mm  y {ey:+.1f} mm  yaw {eyaw:+.2f} deg")
+    t = d["tags_detected"]
+    per_id = ", ".join(f"{k}: {v}" for k, v in t["per_id"].items()) or "none"
+    p(f"\nTags: {t['frames']} frames processed, {t['frames_with_tags']} with tags "
+      f"({t['per_second']:.1f}/s over the run); detections per id: {per_id}")
+    p("\nPackets sent: " + ", ".join(f"{k} {v}" for k, v in d["packets_sent"].items()))
+    if d.get("map_iou") is not None:
+        p(f"\nOccupancy map: IoU {d['map_iou']:.3f} of the cells with value >= 10 "
+          f"({d['occupied_cells']}) with the cells the true walls cross ({d['wall_cells']})")
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump(d, f, indent=1, sort_keys=True, default=str)
+        p(f"\nsummary written to {json_path}")
+    if plot_path:
+        plot_run(robot, track, plot_path)
+        p(f"plot written to {plot_path}")
