@@ -9,6 +9,7 @@ import sys
 import time
 from typing import Any
 
+from emu.cli_args import count, ms, natural, output_path, positive_ms, positive_seconds
 from emu.detectors import DETECTORS, Accept, default_detectors
 from emu.strategies import DEFAULT_MAX_DELAY_US
 
@@ -19,13 +20,13 @@ def register(subparsers: Any) -> None:
                               description=__doc__)
     p.add_argument("program", help="path/to/file.py[:app_main], package.module:function, or "
                    "'robot' (the whole robot: see the robot options)")
-    p.add_argument("--runs", type=int, default=None,
+    p.add_argument("--runs", type=count, default=None,
                    help="schedules to run (default 1000; 100 for the robot)")
     p.add_argument("--strategy", choices=("pct", "random"), default="pct")
-    p.add_argument("--depth", type=int, default=2, help="PCT depth (default 2)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--until-ms", type=float, default=1000.0, help="virtual time per run")
-    p.add_argument("--max-delay-us", type=int, default=DEFAULT_MAX_DELAY_US)
+    p.add_argument("--depth", type=count, default=2, help="PCT depth (default 2)")
+    p.add_argument("--seed", type=natural, default=0)
+    p.add_argument("--until-ms", type=positive_ms, default=1000.0, help="virtual time per run")
+    p.add_argument("--max-delay-us", type=natural, default=DEFAULT_MAX_DELAY_US)
     p.add_argument("--check", help="module:function called on the finished kernel (False or "
                    "AssertionError = failure)")
     p.add_argument("--no", action="append", default=[], metavar="DETECTOR",
@@ -34,20 +35,20 @@ def register(subparsers: Any) -> None:
     p.add_argument("--accept", action="append", default=[], metavar="KIND[@SITE]",
                    help="accept a known finding (glob patterns; repeatable)")
     p.add_argument("--fail-on", choices=("warning", "error", "failure"), default="error")
-    p.add_argument("--jobs", "-j", type=int, default=1, help="processes (default 1)")
+    p.add_argument("--jobs", "-j", type=count, default=1, help="processes (default 1)")
     p.add_argument("--out", "-o", default="replay.json", help="replay file to write on failure")
     p.add_argument("--no-minimize", action="store_true")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     g = p.add_argument_group("robot", "explore the whole robot: boot once (nominal) to "
                              "--after-ms, then each schedule's window in a forked child")
     g.add_argument("--scenario", help="scenario TOML (default: the built-in one)")
-    g.add_argument("--after-ms", type=float, default=4000.0,
+    g.add_argument("--after-ms", type=ms, default=4000.0,
                    help="virtual time the nominal boot runs before the window (default 4000)")
-    g.add_argument("--window-ms", type=float, default=500.0,
+    g.add_argument("--window-ms", type=positive_ms, default=500.0,
                    help="virtual time each schedule explores (default 500)")
     g.add_argument("--fix", action="append", default=[], metavar="NAME",
                    help="turn a hazard fix option on (repeatable; bugbot-emu run --fix list)")
-    g.add_argument("--robot-seed", type=int, default=None, help="the scenario's seed override")
+    g.add_argument("--robot-seed", type=natural, default=None, help="the scenario's seed override")
     g.add_argument("--profile", default=None,
                    help="firmware build profile (services/profiles.py; default: the scenario's)")
     g.add_argument("--rig", metavar="MODULE:FUNCTION",
@@ -58,14 +59,20 @@ def register(subparsers: Any) -> None:
     g.add_argument("--cluster", metavar="ADDRESS",
                    help="run the -j workers as Ray actors at this address ('auto', 'local', "
                    "'ray://host:10001'; needs the optional ray package)")
-    g.add_argument("--timeout-s", type=float, default=600.0,
+    g.add_argument("--timeout-s", type=positive_seconds, default=600.0,
                    help="wall-clock limit of one forked schedule (a hung child is killed)")
     p.set_defaults(func=cmd_explore)
 
-    r = subparsers.add_parser("replay", help="replay a saved schedule and check it reproduces")
-    r.add_argument("file", help="a replay file written by explore or a race test")
+    r = subparsers.add_parser(
+        "replay", help="replay a saved schedule and check it reproduces",
+        description="Replay a schedule saved by explore or a race test and check that it "
+        "reproduces (exit 0), or not (exit 3). A replay file names a program (file.py:func or "
+        "module:func) that replay imports and runs, with this process's rights: treat a replay "
+        "file like code and replay only files you trust.")
+    r.add_argument("file", help="a replay file written by explore or a race test (it names a "
+                   "program that is imported and run)")
     r.add_argument("--program", help="override the program spec saved in the file")
-    r.add_argument("--trace", metavar="PATH",
+    r.add_argument("--trace", metavar="PATH", type=output_path,
                    help="also write a trace of the run (needs emu.trace): .json Chrome, .vcd, "
                    ".pftrace Perfetto, else the recorder's own .bbtrace stream")
     r.set_defaults(func=cmd_replay)

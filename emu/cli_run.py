@@ -8,13 +8,14 @@ import sys
 import time
 
 from emu.cli import CliError
+from emu.cli_args import finite_ms, trace_path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run the emulated robot (default scenario) or the kernel demo")
     p.add_argument("--demo", action="store_true", help="run the small built-in kernel demo")
     p.add_argument("--scenario", metavar="FILE", help="a scenario TOML file (default: built-in)")
-    p.add_argument("--duration-ms", type=float, default=None,
+    p.add_argument("--duration-ms", type=finite_ms, default=None,
                    help="virtual time to run (default: the scenario's duration; demo 2000)")
     p.add_argument("--seed", type=int, default=None,
                    help="seed of every random draw (default: the scenario's)")
@@ -24,8 +25,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="firmware build profile: seed (everything the seed architecture runs) "
                    "or shipped (exactly what the public main.cpp starts); default: the "
                    "scenario's 'profile' key, else seed")
-    p.add_argument("--trace", metavar="PATH", help="write a trace of the run (.perfetto-trace, "
-                   ".json or .vcd by extension, or the native format otherwise)")
+    p.add_argument("--trace", metavar="PATH", type=trace_path,
+                   help="write a trace of the run, in the format its extension names: "
+                   ".pftrace/.perfetto-trace/.pb Perfetto, .json Chrome, .vcd, .bbtrace native")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--summary-json", metavar="PATH", help="also write the whole summary as JSON")
     p.add_argument("--plot", metavar="PNG", help="draw the true and estimated trajectories, the "

@@ -4,11 +4,13 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from typing import Any
 
 from emu.cli import CliError
+from emu.cli_args import finite_ms, natural, positive_ms
 
 #: export flag -> (file suffix, exporter function name in emu.trace)
 EXPORTS: dict[str, tuple[str, str]] = {
@@ -23,6 +25,8 @@ def _ms_to_ns(text: str, what: str) -> int:
         v = float(text)
     except ValueError:
         raise CliError(f"{what}: {text!r} is not a number of milliseconds") from None
+    if not math.isfinite(v):
+        raise CliError(f"{what}: {text!r} is not a finite number of milliseconds")
     if v < 0:
         raise CliError(f"{what}: {text!r} must not be negative")
     return int(round(v * 1_000_000))
@@ -73,14 +77,15 @@ def register(subparsers: Any) -> None:
     p.add_argument("program", help="program spec: file.py[:func], module:func, or 'robot'")
     p.add_argument("--scenario", metavar="FILE",
                    help="with 'robot': a scenario TOML file (default: the built-in one)")
-    p.add_argument("--until-ms", type=float, default=1000.0, help="virtual run time (ms)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--until-ms", type=finite_ms, default=1000.0,
+                   help="virtual run time (ms)")
+    p.add_argument("--seed", type=natural, default=0)
     p.add_argument("--out-dir", default="traces", help="directory for the files (traces/)")
     p.add_argument("--name", help="base file name (default: the program's name)")
     for flag, (suffix, _) in EXPORTS.items():
         p.add_argument(f"--{flag}", nargs="?", const="", default=None, metavar="PATH",
                        help=f"write the {flag} export (default OUT_DIR/NAME{suffix})")
-    p.add_argument("--load-bin-ms", type=float, default=1.0,
+    p.add_argument("--load-bin-ms", type=positive_ms, default=1.0,
                    help="CPU-load counter window in the exports (ms)")
     p.add_argument("--report", action="store_true", help="also print the text report")
     p.set_defaults(func=cmd_trace)
