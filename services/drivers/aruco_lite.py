@@ -6,7 +6,10 @@ AprilTag reference detector finds the quads (quad_decimate 1, no blur); only det
 hamming 0 are kept, ids 0..29 (tag16h5 has 30 codes), the first 8. Its corners come bottom-left,
 bottom-right, top-right, top-left and are reordered. The detector's C teardown frees the family
 after the detector (pupil-apriltags 1.0.4's __del__ does it the other way round, a heap
-use-after-free), so `ArucoLite.free` destroys them in the right order.
+use-after-free), so `ArucoLite.free` destroys them in the right order. The markers of the last
+frame are kept: an identical frame (a still robot, the world's cached render) gets them without
+running the detector again on the host (the detector is deterministic; the firmware's CPU time
+is charged by the caller either way).
 """
 
 from __future__ import annotations
@@ -50,11 +53,17 @@ class ArucoLite:
     def __init__(self) -> None:
         self._det: _Detector | None = _Detector(families=FAMILY, quad_decimate=1.0,
                                                 quad_sigma=0.0)
+        self._last: tuple[bytes, list[Marker]] | None = None
+        self.runs = 0
 
     def detect(self, gray: bytes, width: int, height: int) -> list[Marker]:
         """Markers in a grayscale frame, at most 8, exact code matches only."""
         if self._det is None:
             raise RuntimeError("ArucoLite: detect on a freed detector")
+        last = self._last
+        if last is not None and last[0] == gray:
+            return list(last[1])
+        self.runs += 1
         img = np.frombuffer(gray, np.uint8).reshape(height, width)
         out: list[Marker] = []
         for d in self._det.detect(img):
@@ -64,7 +73,8 @@ class ArucoLite:
             out.append(Marker(int(d.tag_id), (tl, tr, br, bl)))
             if len(out) >= MAX_MARKERS:
                 break
-        return out
+        self._last = (bytes(gray), out)
+        return list(out)
 
     def free(self) -> None:
         """Release the detector."""
