@@ -277,12 +277,22 @@ class PoseService:
         w, h = self.arena_w_, self.arena_h_
         t, x_wall = RAY_HORIZON + 1.0, False
         c, s = math.cos(beta), math.sin(beta)
-        for cand, xw in (((w - x) / c if c > 1e-4 else None, True),
-                         (-x / c if c < -1e-4 else None, True),
-                         ((h - y) / s if s > 1e-4 else None, False),
-                         (-y / s if s < -1e-4 else None, False)):
-            if cand is not None and 0 < cand < t:
-                t, x_wall = cand, xw
+        if c > 1e-4:
+            cand = (w - x) / c
+            if 0 < cand < t:
+                t, x_wall = cand, True
+        elif c < -1e-4:
+            cand = -x / c
+            if 0 < cand < t:
+                t, x_wall = cand, True
+        if s > 1e-4:
+            cand = (h - y) / s
+            if 0 < cand < t:
+                t, x_wall = cand, False
+        elif s < -1e-4:
+            cand = -y / s
+            if 0 < cand < t:
+                t, x_wall = cand, False
         return (t if t < RAY_HORIZON else math.nan), x_wall
 
     # ---- the cycle ------------------------------------------------------------------------
@@ -369,6 +379,7 @@ class PoseService:
             return
         lib = lidar.lib
         psi_o = math.radians(lib.cal.yaw_off_deg)
+        az = [lib.azimuth_rad(c) for c in range(8)]
         gate = SCAN_GATE_WIDE_MM if self.p00 > SCAN_WIDE_P or self.p11 > SCAN_WIDE_P \
             else SCAN_GATE_MM
         self.last_scan_beams = 0
@@ -386,7 +397,7 @@ class PoseService:
                     continue
                 cost("pose.scan_beam")
                 rm_h = rm * cth
-                beta = self.yaw + psi_o + lib.azimuth_rad(col)
+                beta = self.yaw + psi_o + az[col]
                 re, x_wall = self.ray_cast(self.x, self.y, beta)
                 if not math.isfinite(re) or re < SCAN_MIN_RE:
                     continue
