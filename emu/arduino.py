@@ -128,10 +128,14 @@ class HardwareSerial:
             buf.clear()
             if parts[-1]:
                 buf.append(parts[-1])
+        k = _kernel._current or current_kernel()
+        if "hwcdc" in k.hw:  # the USB-CDC TX buffer's cost (emu/hwcdc.py)
+            from emu.hwcdc import hwcdc_write
+            hwcdc_write(k, len(text.encode("utf-8", "surrogateescape")))
         return len(text)
 
     def println(self, *values: Any) -> int:
-        return self.print(*values, "\n")
+        return self.print(*values, "\r\n")
 
     def printf(self, fmt: str, *args: Any) -> int:
         return self.print(fmt % args if args else fmt)

@@ -23,6 +23,7 @@ from devices.pca9685 import PCA9685
 from devices.tb6612 import TB6612
 from devices.vl53l5cx import VL53L5CX
 from emu.choice import Strategy
+from emu.hwcdc import HWCDC
 from emu.kernel import Kernel
 from emu.net import NetEndpoint
 from services.config.robot_config import ROBOT_CONFIG
@@ -151,7 +152,7 @@ def build_robot(scenario: Scenario | None = None, *, seed: int | None = None,
     world = World(scenario)
     bus = I2CBus("i2c0", sda_pin=ROBOT_CONFIG.pins.i2c_sda, scl_pin=ROBOT_CONFIG.pins.i2c_scl)
     bmi = BMI270(world, rng=k.rng("bmi270"))
-    tof = VL53L5CX(world, rng=k.rng("vl53l5cx"))
+    tof = VL53L5CX(world, rng=k.rng("vl53l5cx"), freq_mode=scenario.tof.freq_mode)
     pca = PCA9685()
     motors = TB6612(pca, world)
     for dev in (bmi, tof, pca):
@@ -166,6 +167,10 @@ def build_robot(scenario: Scenario | None = None, *, seed: int | None = None,
     net = NetEndpoint(k)
     net.auto_connect.append(HOST_CLIENT)
     k.hw.update({"i2c0": bus, "world": world, "net": net, "camera": OV2640(world)})
+    sp = scenario.serial
+    k.hw["hwcdc"] = HWCDC(sp.host_attached, sp.drain_bytes_per_s, sp.tx_buffer_bytes)
+    if sp.host_attached:
+        battery = replace(battery, usb_present=True)  # the host powers VBUS (GPIO1 high)
     pins = k.pins
     board = ROBOT_CONFIG.pins
     pins.set_analog(board.bat_adc, battery.adc_raw)

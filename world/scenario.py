@@ -156,6 +156,23 @@ class ToFSpec:
     dropout: float = 0.1
     flip_lr: bool = False
     flip_ud: bool = False
+    freq_mode: str = "reject"
+    """How the chip model answers a ranging rate outside 1-15 Hz at 8x8 (1-60 Hz at 4x4): the
+    ULD does no range check and the real chip's answer is not known from any code, so this is
+    a modelling choice: "reject" (default) answers the DCI write with an error and keeps 15 Hz,
+    "lenient" stores the rate (the ULD reads it back) but ranges at most at the maximum."""
+
+
+@dataclass(frozen=True)
+class SerialSpec:
+    """The USB-CDC (HWCDC) Serial port and its host (emu/hwcdc.py, a documented cost)."""
+
+    host_attached: bool = False
+    """A host has the port open and reads it (this also makes USB present on GPIO1)."""
+    drain_bytes_per_s: float = 256_000.0
+    """How fast the host drains the 256-byte TX buffer (estimate; USB full speed allows more)."""
+    tx_buffer_bytes: int = 256
+    """HWCDC's TX ring buffer (arduino-esp32's default)."""
 
 
 @dataclass(frozen=True)
@@ -254,6 +271,7 @@ class Scenario:
     physics: PhysicsSpec = field(default_factory=PhysicsSpec)
     tof: ToFSpec = field(default_factory=ToFSpec)
     camera: CameraSpec = field(default_factory=CameraSpec)
+    serial: SerialSpec = field(default_factory=SerialSpec)
     obstacles: tuple[ObstacleSpec, ...] = ()
     tags: tuple[TagSpec, ...] = ()
     timeline: tuple[TimelineEntry, ...] = ()
@@ -348,7 +366,7 @@ TOP_FIELDS = (
     _f("duration_ms", 15000.0, gt=0, le=MAX_DURATION_MS),
     Field("profile", "str", None, choices=("seed", "shipped")),
 )
-TOP_TABLES = ("arena", "robot", "drive", "physics", "tof", "camera")
+TOP_TABLES = ("arena", "robot", "drive", "physics", "tof", "camera", "serial")
 TOP_ARRAYS = ("obstacles", "tags", "timeline", "faults")
 
 ARENA_FIELDS = (
@@ -389,6 +407,7 @@ TOF_FIELDS = (
     _f("corner_max_range_mm", 1600.0, **RANGE_MM), _f("min_range_mm", 20.0, ge=0, lt=10_000),
     _b("noise", True), _f("sigma_near_mm", 6.0, ge=0, le=1000), _f("sigma_rel", 0.025, ge=0, le=1),
     _f("dropout", 0.1, ge=0, le=1), _b("flip_lr", False), _b("flip_ud", False),
+    Field("freq_mode", "str", "reject", choices=("reject", "lenient")),
 )
 CAMERA_FIELDS = (
     _f("x_mm", 55.0, **MOUNT), _f("y_mm", 0.0, **MOUNT), _f("z_mm", 45.0, gt=0, le=1000),
@@ -398,6 +417,10 @@ CAMERA_FIELDS = (
     _i("supersample", 3, ge=1, le=8), _i("background_shade", 60, **SHADE),
     _i("floor_shade", 95, **SHADE), _i("wall_shade", 170, **SHADE), _i("tag_white", 235, **SHADE),
     _i("tag_black", 25, **SHADE),
+)
+SERIAL_FIELDS = (
+    _b("host_attached", False), _f("drain_bytes_per_s", 256_000.0, gt=0, le=12_000_000),
+    _i("tx_buffer_bytes", 256, ge=1, le=1_048_576),
 )
 TIMELINE_FIELDS = (
     _f("t_ms", ge=0, le=MAX_DURATION_MS), Field("cmd", "str", choices=COMMANDS),
@@ -416,6 +439,7 @@ FAULT_FIELDS = (
 SCHEMA: dict[str, tuple[Field, ...]] = {
     "": TOP_FIELDS, "arena": ARENA_FIELDS, "arena.tags": TAG_OVERRIDE_FIELDS, "robot": ROBOT_FIELDS,
     "drive": DRIVE_FIELDS, "physics": PHYSICS_FIELDS, "tof": TOF_FIELDS, "camera": CAMERA_FIELDS,
+    "serial": SERIAL_FIELDS,
     "obstacles": OBSTACLE_FIELDS, "tags": TAG_FIELDS, "timeline": TIMELINE_FIELDS,
     "faults": FAULT_FIELDS,
 }
@@ -580,6 +604,7 @@ def parse_scenario(text: str, name: str = "scenario", source: str | None = None)
         physics=_physics(r, raw.get("physics", {})),
         tof=_tof(r, raw.get("tof", {})),
         camera=CameraSpec(**r.table(raw.get("camera", {}), ("camera",), CAMERA_FIELDS)),
+        serial=SerialSpec(**r.table(raw.get("serial", {}), ("serial",), SERIAL_FIELDS)),
         obstacles=tuple(_obstacle(r, o, ("obstacles", i))
                         for i, o in enumerate(r.array(raw.get("obstacles", []), ("obstacles",)))),
         tags=tuple(TagSpec(**r.table(t, ("tags", i), TAG_FIELDS))

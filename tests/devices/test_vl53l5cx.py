@@ -272,7 +272,7 @@ def test_bring_up_traffic_timing_and_frames(monkeypatch: pytest.MonkeyPatch) -> 
     wire_s = sum(r.dur_ns for r in bus.log if m["t0"] <= r.t_ns < m["started"]) / 1e9
     assert wire_s == pytest.approx(2.27, rel=0.10)                # spec: ~2.27 s of wire time
     assert dev.image_complete and dev.resolution == 64 and dev.frequency_hz == 15
-    assert any("30 Hz rejected" in line for line in out["k"].log)
+    assert "[LidarLib] setRangingFrequency(30) rejected by sensor" in out["k"].log
     assert dev.offset_matches_nvm is True
     # frames: 64 distances, invalid zone -> 0; per-frame time near the spec's 36-41 ms
     oks = [g for g in out["grids"] if g[0]]
