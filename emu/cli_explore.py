@@ -197,10 +197,14 @@ def cmd_replay(args: argparse.Namespace) -> int:
         return cmd_replay_robot(args)
     try:
         rep = Replay.load(args.file)
-    except (OSError, ValueError, KeyError) as e:
-        raise CliError(f"cannot read replay {args.file}: {e}") from e
+    except OSError as e:
+        raise CliError(f"cannot read replay {args.file}: {e.strerror or e}") from None
+    except ValueError as e:  # ReplayFileError names the field
+        raise CliError(f"bad replay file {args.file}: {e}") from None
     if args.program:
         rep.program = args.program
+    if not rep.program:
+        raise CliError(f"replay {args.file} names no program: give --program")
     monitors: list[Any] = []
     recorder = None
     if args.trace:
@@ -216,7 +220,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if recorder is not None:
         _write_trace(recorder, args.trace)
         print(f"trace: {args.trace}")
-    return 0 if run.reproduced else 3
+    return 0 if run.ok else 3
 
 
 def _is_robot_replay(path: str) -> bool:
@@ -225,7 +229,7 @@ def _is_robot_replay(path: str) -> bool:
     try:
         with open(path) as f:
             d = json.load(f)
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return False  # the program replay loader reports what is wrong with it
     return isinstance(d, dict) and d.get("target") == "robot"
 

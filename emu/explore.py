@@ -31,6 +31,7 @@ from emu.choice import Strategy
 from emu.detectors import Accept, DetectorSet, accepted, default_detectors, from_config, rank
 from emu.errors import Finding
 from emu.kernel import Kernel
+from emu.replay_file import check_replay, read_replay_json
 from emu.strategies import DEFAULT_MAX_DELAY_US, PCT, Perturb, Random
 from emu.strategies import Replay as ReplayStrategy
 
@@ -153,10 +154,16 @@ class ReplayRun:
     same_hash: bool
     divergence: str | None
 
+    @property
+    def ok(self) -> bool:
+        """Reproduced with the saved event hash: a different hash is a different run."""
+        return self.reproduced and self.same_hash
+
     def __str__(self) -> str:
         what = str(self.finding) if self.finding else "no failure"
-        verdict = "reproduced exactly" if self.reproduced and self.same_hash else (
-            "reproduced (different event hash)" if self.reproduced else "NOT reproduced")
+        verdict = "reproduced exactly" if self.ok else (
+            "NOT reproduced: same failure, different event hash" if self.reproduced
+            else "NOT reproduced")
         extra = f"; diverged: {self.divergence}" if self.divergence else ""
         return f"{what}\n{verdict} (hash {self.kernel.event_hash()}){extra}"
 
@@ -194,12 +201,8 @@ class Replay:
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> Replay:
-        if d.get("format") != REPLAY_FORMAT:
-            raise ValueError("not a bugbot replay file (format field missing or different)")
-        v = d.get("version")
-        if not isinstance(v, int) or v > REPLAY_VERSION:
-            raise ValueError(f"replay file version {v!r}; this emulator reads up to "
-                             f"{REPLAY_VERSION}")
+        """A replay from decoded JSON, validated first (emu.replay_file: ReplayFileError)."""
+        check_replay(d, REPLAY_FORMAT, REPLAY_VERSION)
         return cls(log=[(int(i), str(kd), int(a)) for i, kd, a in d["log"]],
                    program=d.get("program"), root=d.get("root"), seed=d.get("seed", 0),
                    until_ms=d.get("until_ms"), max_delay_us=d.get("max_delay_us",
@@ -222,8 +225,8 @@ class Replay:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Replay:
-        with open(os.fspath(path)) as f:
-            return cls.from_json(json.load(f))
+        """Read and validate a replay file (OSError, or ReplayFileError naming the field)."""
+        return cls.from_json(read_replay_json(path))
 
     # ---------------------------------------------------------------- running
 
@@ -263,7 +266,8 @@ class Replay:
         exp = self.expected
         reproduced = (same_failure(exp, f) if exp is not None else f is None) and \
             strat.diverged is None
-        return ReplayRun(k, f, reproduced, k.event_hash() == self.event_hash, strat.diverged)
+        same = self.event_hash is None or k.event_hash() == self.event_hash  # None: not saved
+        return ReplayRun(k, f, reproduced, same, strat.diverged)
 
 
 def _finding_json(f: Finding) -> dict[str, Any]:
