@@ -69,8 +69,10 @@ FIXES: dict[str, FixInfo] = {
         "H13",
         "odom publishes yaw as PoseBus get -> modify -> update in two critical sections, so a "
         "second pose writer between them has its x/y overwritten",
-        "odom publishes with PoseBus.update_yaw: read-modify-write in one critical section",
-        "services/core/pose_bus.py, services/odom_service.py"),
+        "odom publishes with PoseBus.update_yaw: read-modify-write in one critical section; "
+        "PoseService (seed profile), which replaces all three fields, publishes with one "
+        "PoseBus.update and no get",
+        "services/core/pose_bus.py, services/odom_service.py, services/pose_service.py"),
     "h24": FixInfo(
         "H24",
         "protocol: clients classify robot->host binary messages by length (20 = pose, 44/76 = "

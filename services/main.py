@@ -225,7 +225,7 @@ class Firmware:
         self.motion = MotionService(fixes)
         self.lidar = LidarService(fixes)
         # seed profile: the services main.cpp never constructs (svc-lidar-pose.md section 0)
-        self.pose_svc = PoseService() if profile.pose_service else None
+        self.pose_svc = PoseService(fixes) if profile.pose_service else None
         self.projector = LidarProjector(self.lidar, self.pose) if profile.lidar_projector \
             else None
         self.occ_map = OccupancyMap() if profile.occupancy_map else None

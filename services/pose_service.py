@@ -32,7 +32,9 @@ from emu.freertos import (
     xTaskGetTickCount,
 )
 from emu.shared import Shared, shared_field
+from services.core.odometry_lib import Pose2D
 from services.costs import cost
+from services.fixes import FAITHFUL, FirmwareFixes
 from services.util.task_util import STACK_KB, CreateTaskPSRAM
 
 TASK_NAME = "pose"
@@ -137,7 +139,8 @@ class PoseService:
     arena_h_ = shared_field(0.0, name="PoseService.arenaH_")
     sweep_active_ = shared_field(False, name="PoseService.sweepActive_")
 
-    def __init__(self) -> None:
+    def __init__(self, fixes: FirmwareFixes = FAITHFUL) -> None:
+        self.fixes = fixes
         self.x = 0.0
         self.y = 0.0
         self.yaw = 0.0
@@ -505,7 +508,10 @@ class PoseService:
         bus = self.bus
         if bus is None:
             return
-        p = bus.get()
-        p.x_mm, p.y_mm, p.yaw_rad = self.x, self.y, self.yaw
-        bus.update(p)
+        if self.fixes.h13:  # fix h13: all three fields are replaced, so no get first
+            bus.update(Pose2D(self.x, self.y, self.yaw))
+        else:
+            p = bus.get()  # a read-modify-write over two critical sections (H13)
+            p.x_mm, p.y_mm, p.yaw_rad = self.x, self.y, self.yaw
+            bus.update(p)
         self.stats.publish_ms.append(millis())

@@ -149,6 +149,25 @@ def test_h13_two_real_pose_bus_writers(monkeypatch, h13):
         assert w.writes["odom"] > 100 and "odom.update_yaw" not in w.writes
 
 
+@pytest.mark.parametrize("h13", [False, True])
+def test_h13_atomicity_detector_on_the_seed_pose_bus(h13):
+    """With the real second writer, PoseService's get -> update over two sections of
+    PoseBus.mux_ can be preempted by odom (priority 3 on its core): odom's yaw store lands in
+    the gap and is overwritten. Fix h13 publishes PoseService's pose in one section."""
+    from emu.detectors.atomicity import Atomicity
+    sc = replace(default_scenario(), duration_ms=6500)
+    r = build_robot(sc, fixes=FirmwareFixes(h2=True, h13=h13), monitors=[Atomicity()],
+                    stop_on="never")
+    try:
+        r.run(until_ms=6500)
+        pose_rmw = [f for f in r.kernel.findings if f.kind == "atomicity"
+                    and "'pose' reads it at services/pose_service.py" in f.message
+                    and "'odom'" in f.message]
+        assert bool(pose_rmw) != h13
+    finally:
+        r.close()
+
+
 @pytest.mark.parametrize("h6", [False, True])
 def test_h6_host_vector_during_calibration(h6):
     timeline = (TimelineEntry(4000, TextCommand('{"camera":"on"}')),
