@@ -200,3 +200,23 @@ def test_cli_summary_json_and_plot(tmp_path: Path, capsys):
                                       "snapshot"}
     assert len(d["pose"]["true"]) == 3 and len(d["pose"]["estimated"]) == 3
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_calibration_end_to_end_writes_kinematics_cfg():
+    """{"cmd":"calibrate"} in front of tags 2 and 3: every phase, the fit and the file."""
+    timeline = (TimelineEntry(4000, TextCommand('{"camera":"on"}')),
+                TimelineEntry(4500, TextCommand('{"cmd":"calibrate"}')))
+    r, _, _ = run(18000, FirmwareFixes(h2=True), timeline=timeline)
+    try:
+        texts = [s.frame for s in r.net.outbox if isinstance(s.frame, str) and "calib" in s.frame]
+        progress = [int(t.split('"progress":')[1].rstrip("}")) for t in texts if "running" in t]
+        assert progress == [0, 5, 10, 20, 30, 40, 45, 55, 65, 70, 80]
+        assert texts[-1].startswith('{"calib_status":"done","k_lin_fwd":')
+        cfg = (r.fs_root / "config" / "kinematics.cfg").read_text()
+        values = dict(line.split("=") for line in cfg.split())
+        assert values["calibrated"] == "1"
+        assert 300 < float(values["k_lin_fwd"]) < 800  # the drive does 500 mm/s at full command
+        assert 1.5 < float(values["k_rot"]) < 4.0  # 3 rad/s at full command
+        assert any(line.startswith("[Calib] DONE  k_fwd=") for line in r.kernel.log)
+    finally:
+        r.close()
