@@ -18,7 +18,7 @@ from tests.races.robot_rigs import atomic_pose_writer_rig, pose_writer_rig
 from tests.races.zoo._util import spawn
 
 
-def _program(split: bool, writer_first_ms: int = 3, writer: tuple[int, int] = (2, 1)) -> Any:
+def _program(split: bool, writer_first_ms: int = 1, writer: tuple[int, int] = (2, 1)) -> Any:
     """Task 'rmw' adds 1 to s.a (split: read and write in two sections); 'w' sets s.b."""
     def app_main() -> None:
         mux = portMUX_TYPE("mux")
@@ -48,7 +48,7 @@ def _program(split: bool, writer_first_ms: int = 3, writer: tuple[int, int] = (2
                 portENTER_CRITICAL(mux)
                 s.b = s.b + 10
                 portEXIT_CRITICAL(mux)
-                vTaskDelay(3)
+                vTaskDelay(4)  # writes at 1, 5, 9 ms: between the rmw rounds at 0, 2, 4, 6 ms
             while True:
                 vTaskDelay(1000)
         spawn(rmw, "rmw", 2, 0)

@@ -36,6 +36,7 @@ ROOT = Path(__file__).resolve().parents[2]
 needs_fork = pytest.mark.skipif(not fork_available(), reason="this platform does not fork")
 
 SHORT = RobotTarget(after_ms=4000, window_ms=40, profile="shipped")
+KNOWN = RobotTarget(after_ms=4000, window_ms=100, profile="shipped")  # shows known findings
 PARAMS = {"seed": 3, "depth": 3, "k": 400, "max_delay_us": 1000}  # k: the window has ~460
 
 
@@ -85,8 +86,10 @@ def test_the_fallback_gives_the_same_results(monkeypatch):
 
 
 @needs_fork
-@pytest.mark.parametrize("job", [("run", 1, PARAMS), ("run", 2, {**PARAMS, "seed": 9}),
-                                 ("plan", [(12, 900)])], ids=["pct1", "pct2", "plan"])
+@pytest.mark.parametrize("job", [
+    pytest.param(("run", 1, PARAMS), id="pct1"),
+    pytest.param(("run", 2, {**PARAMS, "seed": 9}), id="pct2", marks=pytest.mark.slow),
+    pytest.param(("plan", [(12, 900)]), id="plan", marks=pytest.mark.slow)])
 def test_replay_of_a_forked_schedule_replays_in_a_fresh_process(tmp_path, job):
     spec = WindowSpec(SHORT, None)
     r = make_runner(spec, 1, "fork")
@@ -126,9 +129,9 @@ def test_known_findings_follow_the_fixes():
 
 
 def test_accepted_findings_are_listed():
-    bare = explore_robot(SHORT, runs=1)
+    bare = explore_robot(KNOWN, runs=1)
     assert bare.failed and bare.finding is not None  # the faithful robot has known findings
-    res = explore_robot(SHORT, runs=2, accept=["known"])
+    res = explore_robot(KNOWN, runs=2, accept=["known"])
     assert not res.failed, res
     assert res.accepted and set(res.accepted) <= {k.name for k in KNOWN_FINDINGS}
     assert "accepted: " in str(res) and "nothing" not in str(res).split("accepted: ")[1]
@@ -226,7 +229,7 @@ def test_hypothesis_draws_robot_schedules(schedule):
 def test_a_failing_robot_schedule_saves_a_replay(tmp_path):
     from emu.testing import Schedule
     with pytest.raises(ScheduleFailure) as e:
-        run_schedule(SHORT, Schedule(((3, 200),)), replay_dir=str(tmp_path), name="fails")
+        run_schedule(KNOWN, Schedule(((3, 200),)), replay_dir=str(tmp_path), name="fails")
     assert e.value.replay_path == str(tmp_path / "fails.json")
     rep = load_replay(e.value.replay_path)
     assert isinstance(rep, RobotReplay)
@@ -242,14 +245,19 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=300)
 
 
-def test_cli_explores_the_robot(tmp_path):
+def test_cli_explores_the_robot():
     out = _cli("explore", "robot", "--after-ms", "4000", "--window-ms", "30", "--runs", "2",
-               "--accept", "known", "-q", "-j", "2")
+               "--accept", "known", "-q", "-j", "2", "--profile", "shipped")
     assert out.returncode == 0, out.stdout + out.stderr
     assert "no failure in 2 robot schedules" in out.stdout and "accepted: " in out.stdout
     bad = _cli("explore", "robot", "--fix", "h99", "-q")
     assert bad.returncode != 0 and "unknown fix option 'h99'" in bad.stderr
-    fail = _cli("explore", "robot", "--window-ms", "100", "--runs", "2", "-q", "-o",
+
+
+@pytest.mark.slow
+def test_cli_saves_and_replays_a_robot_failure(tmp_path):
+    fail = _cli("explore", "robot", "--window-ms", "100", "--runs", "2", "-q", "--profile",
+                "shipped", "-o",
                 str(tmp_path / "f.json"))
     assert fail.returncode == 1 and "replay: bugbot-emu replay" in fail.stdout
     rep = _cli("replay", str(tmp_path / "f.json"))
