@@ -22,7 +22,7 @@ REPLAYS = Path(__file__).resolve().parent / "replays"
 ROOT = Path(__file__).resolve().parents[2]
 SLOW_RUNS = 40
 
-CASES = [(name, label) for name, row in ROWS.items() for label in ("default", "stress")
+CASES = [(name, label) for name, row in ROWS.items() for label in ("default", "stress", "seed")
          if getattr(row, label) is not None]
 
 
@@ -60,9 +60,10 @@ def test_row(name: str, label: str) -> None:
         assert res.runs == SLOW_RUNS
 
 
-def test_unported_rows_say_why() -> None:
+def test_rows_without_a_shipped_target_say_why() -> None:
     row = ROWS["pose_tags"]
-    assert row.default is None and row.stress is None and "not ported" in row.not_checked
+    assert row.default is None and row.stress is None and "seed profile" in row.not_checked
+    assert row.seed is not None
 
 
 REFUTED = [(name, label) for name, row in ROWS.items() for label in row.refuted]

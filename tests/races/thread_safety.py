@@ -79,6 +79,8 @@ class Row:
     stress_what: str = ""
     messages: tuple[str, ...] = ()
     not_checked: str = ""
+    #: the same row on the seed profile (the seed's PoseService, LidarProjector, OccupancyMap)
+    seed: RobotTarget | None = None
     #: target label -> (finding kind, hazard) where the exploration refutes the row
     refuted: dict[str, tuple[str, str]] = field(default_factory=dict)
 
@@ -120,8 +122,13 @@ def check_ws_send(robot: Any) -> None:
     _check("ws_send", robot)
 
 
+def check_pose_tags(robot: Any) -> None:
+    _check("pose_tags", robot)
+
+
 ROW_CHECKS = {"posebus": check_posebus, "i2c": check_i2c, "lidar_grid": check_lidar_grid,
-              "calib_tags": check_calib_tags, "ws_send": check_ws_send}
+              "calib_tags": check_calib_tags, "ws_send": check_ws_send,
+              "pose_tags": check_pose_tags}
 
 
 class Coverage(Monitor):
@@ -171,17 +178,18 @@ _COVERAGE: dict[str, Any] = {}
 
 
 def _row_target(name: str, rig: Any = None, fixes: tuple[str, ...] = (),
-                scenario: str | None = None, check: Any = None) -> RobotTarget:
+                scenario: str | None = None, check: Any = None,
+                profile: str = "shipped") -> RobotTarget:
     cov = _COVERAGE.setdefault(name, _coverage(name))
     return RobotTarget(scenario=scenario, fixes=fixes, after_ms=4800.0, window_ms=500.0,
                        rig=rig, check=check or ROW_CHECKS[name], monitors=(cov,),
-                       profile=PROFILE)
+                       profile=profile)
 
 
 CALIBRATE = str(SCENARIOS / "calibrate.toml")
-#: the build these rows explore: the public main.cpp's (the seed profile's PoseService,
-#: LidarProjector and OccupancyMap are stood in for by the rigs, so the rows do not move with them)
-PROFILE = "shipped"
+#: the rows' default and stress targets explore the public main.cpp's build ("shipped": the
+#: rigs stand in for the seed's PoseService and LidarProjector); the "seed" targets run the
+#: seed profile, where the ported PoseService and LidarProjector are the second users
 
 ROWS: dict[str, Row] = {
     "posebus": Row(
@@ -190,7 +198,8 @@ ROWS: dict[str, Row] = {
         _row_target("posebus", pose_writer_probe_rig, ("h2",)),
         "fix h2 (odom publishes from the start) and a second writer as PoseService would be "
         "(core 1, priority 2, get -> overwrite x, y -> update every 20 ms)",
-        refuted={"stress": ("atomicity", "H13")}),
+        refuted={"stress": ("atomicity", "H13"), "seed": ("atomicity", "H13")},
+        seed=_row_target("posebus", fixes=("h2",), profile="seed")),
     "i2c": Row(
         "i2c", "I2C bus (Wire)", "g_i2cMutex", (I2C_PROBE, "g_i2cMutex"),
         _row_target("i2c", i2c_probe_rig),
@@ -204,8 +213,8 @@ ROWS: dict[str, Row] = {
         _row_target("lidar_grid", grid_reader_rig),
         _row_target("lidar_grid", grid_reader_rig, scenario=CALIBRATE),
         "a calibration run (the robot moves, the grid changes every frame); both targets with "
-        "a LidarProjector-like reader (core 0, every 33 ms), as the firmware instantiates no "
-        "reader of the grid"),
+        "a LidarProjector-like reader (core 0, every 33 ms), as the shipped build has no "
+        "reader of the grid", seed=_row_target("lidar_grid", profile="seed")),
     "calib_tags": Row(
         "calib_tags", "CalibService tag observations", "portMUX_TYPE (tagMux_)",
         ("CalibService.pendingTag_", "CalibService.tagMux_"),
@@ -213,10 +222,12 @@ ROWS: dict[str, Row] = {
         _row_target("calib_tags", scenario=CALIBRATE),
         "a calibration run (its tick consumes the tag sightings of the cam task)"),
     "pose_tags": Row(
-        "pose_tags", "PoseService tag observations", "portMUX_TYPE (tagMux_)", (),
+        "pose_tags", "PoseService tag observations", "portMUX_TYPE (tagMux_)",
+        ("PoseService.pending_", "PoseService.tagMap_", "PoseService.tagMux_"),
         None, None,
-        not_checked="PoseService is not instantiated in the firmware (firmware-tasks.md, "
-        "svc-lidar-pose.md section 6) and is not ported yet: there is nothing to explore"),
+        not_checked="the shipped build has no PoseService (firmware-tasks.md, svc-lidar-pose.md "
+        "section 6): checked on the seed profile only",
+        seed=_row_target("pose_tags", profile="seed")),
     "ws_send": Row(
         "ws_send", "WebSocket send", "SemaphoreHandle_t sendMtx_ (WebWS)", (WS_PROBE,),
         _row_target("ws_send", ws_probe_rig),
