@@ -156,14 +156,88 @@ def fields_bytes(dicts: list[dict[str, Any]]) -> bytes:
 
 
 def decode_fields(payload: bytes) -> list[dict[str, Any]]:
-    """Decompress an EVTF payload back into its list of field dicts."""
+    """Decompress an EVTF payload back into its list of field dicts.
+
+    The marshal bytes are checked first (:func:`check_marshal`): only data types, never a code
+    object, so even a crafted file with a valid CRC unmarshals nothing but data.
+    """
     try:
-        out = marshal.loads(zlib.decompress(payload))
-    except (zlib.error, ValueError, EOFError, TypeError) as e:
+        raw = zlib.decompress(payload)
+    except zlib.error as e:
+        raise TraceError(f"corrupt event fields chunk: {e}") from e
+    check_marshal(raw)
+    try:
+        out = marshal.loads(raw)
+    except (ValueError, EOFError, TypeError) as e:
         raise TraceError(f"corrupt event fields chunk: {e}") from e
     if not isinstance(out, list):
-        raise TraceError("corrupt event fields chunk")
+        raise TraceError("corrupt event fields chunk (not a list)")
     return out
+
+
+#: marshal type codes (Python/marshal.c) a field list may hold: no code objects, nothing that
+#: runs or imports anything
+_M_FIXED = {ord("N"): 0, ord("F"): 0, ord("T"): 0, ord("i"): 4, ord("g"): 8, ord("r"): 4}
+_M_SIZED = frozenset(map(ord, "stuaA"))  # int32 length, then that many bytes
+_M_SHORT = frozenset(map(ord, "zZ"))  # one length byte
+_M_SEQ = frozenset(map(ord, "([<>"))  # int32 count, then the items
+_M_DEPTH = 64
+_I32 = struct.Struct("<i")
+
+
+def check_marshal(data: bytes) -> None:
+    """Walk a marshal (version 4) stream without building it; TraceError unless it is one
+    object made only of None, bools, ints, floats, str, bytes, tuples, lists, sets and dicts."""
+    n, i = len(data), 0
+    stack: list[int | None] = []  # items left per open container; None: a dict (ends at '0')
+    try:
+        while True:
+            code = data[i] & 0x7F
+            i += 1
+            if code == 0x30 and stack and stack[-1] is None:  # NULL: the end of a dict
+                stack.pop()
+            elif code in _M_FIXED:
+                i += _M_FIXED[code]
+            elif code in _M_SIZED:
+                size = _I32.unpack_from(data, i)[0]
+                i += 4 + size
+                if size < 0:
+                    raise TraceError("corrupt event fields chunk (negative length)")
+            elif code in _M_SHORT:
+                i += 1 + data[i]
+            elif code == ord("l"):
+                i += 4 + 2 * abs(_I32.unpack_from(data, i)[0])
+            elif code in _M_SEQ or code == ord(")") or code == ord("{"):
+                if code == ord("{"):
+                    count: int | None = None
+                elif code == ord(")"):
+                    count, i = data[i], i + 1
+                else:
+                    count, i = _I32.unpack_from(data, i)[0], i + 4
+                    if count < 0:
+                        raise TraceError("corrupt event fields chunk (negative count)")
+                if count != 0:
+                    if len(stack) >= _M_DEPTH:
+                        raise TraceError("corrupt event fields chunk (nested too deeply)")
+                    stack.append(count)
+                    continue
+            else:
+                what = "a code object" if code == ord("c") else f"marshal type {code:#04x}"
+                raise TraceError(f"corrupt event fields chunk ({what} where only data may be)")
+            if i > n:
+                raise IndexError
+            while stack and stack[-1] is not None:  # one item done: close full containers
+                left = stack[-1] - 1  # type: ignore[operator]
+                if left:
+                    stack[-1] = left
+                    break
+                stack.pop()
+            if not stack:
+                break
+    except (IndexError, struct.error):
+        raise TraceError("corrupt event fields chunk (truncated)") from None
+    if i != n:
+        raise TraceError("corrupt event fields chunk (data after the field list)")
 
 
 def json_bytes(obj: Any) -> bytes:
@@ -189,6 +263,8 @@ def decode_json(payload: bytes) -> Any:
         return json.loads(zlib.decompress(payload).decode())
     except (zlib.error, ValueError, UnicodeDecodeError) as e:
         raise TraceError(f"corrupt table chunk: {e}") from e
+    except RecursionError:
+        raise TraceError("corrupt table chunk (nested too deeply)") from None
 
 
 def read_header(f: IO[bytes]) -> dict[str, Any]:
@@ -210,7 +286,10 @@ def read_header(f: IO[bytes]) -> dict[str, Any]:
         head = json.loads(body.decode())
     except (ValueError, UnicodeDecodeError) as e:
         raise TraceError(f"corrupt trace header: {e}") from e
-    if not isinstance(head, dict) or head.get("version") != version:
+    except RecursionError:
+        raise TraceError("corrupt trace header (nested too deeply)") from None
+    if not isinstance(head, dict) or head.get("version") != version or \
+            not isinstance(head.get("meta", {}), dict):
         raise TraceError("corrupt trace header")
     return head
 

@@ -80,6 +80,36 @@ class ObjInfo(NamedTuple):
     name: str
 
 
+def _is_int(v: Any) -> bool:
+    return type(v) is int
+
+
+#: the TABL row layouts: (name, prio, affinity, flags, boot, site, id) and (kind, name)
+_TASK_ROW = (str, int, int, int, int, str, int)
+_OBJ_ROW = (str, str)
+
+
+def _rows_ok(rows: Any, layout: tuple[type, ...]) -> bool:
+    return isinstance(rows, list) and all(
+        type(r) is list and len(r) == len(layout) and
+        all(type(x) is t for x, t in zip(r, layout, strict=True)) for r in rows)
+
+
+def _checked_table(tab: Any) -> dict[str, Any]:
+    """A TABL payload whose every field has the type the format gives it (else TraceError)."""
+    if not isinstance(tab, dict):
+        raise F.TraceError(f"corrupt trace tables: a {type(tab).__name__}, not an object")
+    for key, ok in (("strings", lambda v: isinstance(v, list) and
+                     all(type(x) is str for x in v)),
+                    ("tasks", lambda v: _rows_ok(v, _TASK_ROW)),
+                    ("objects", lambda v: _rows_ok(v, _OBJ_ROW)),
+                    ("object_names", lambda v: v is None or isinstance(v, list) and
+                     all(type(x) is str for x in v))):
+        if key in tab and not ok(tab[key]):
+            raise F.TraceError(f"corrupt trace tables: {key!r} has the wrong types")
+    return tab
+
+
 def _unique(names: list[str]) -> list[str]:
     """Make display labels unique by appending ``#2``, ``#3``... to repeats."""
     seen: dict[str, int] = {}
@@ -160,20 +190,21 @@ class Trace:
                 continue
             payload = F.read_payload(f, length, crc)
             if tag == b"TABL":
-                tab = F.decode_json(payload)
-                try:
-                    strings.extend(tab.get("strings", ()))
-                    tasks.extend(TaskInfo(*row) for row in tab.get("tasks", ()))
-                    objects.extend(ObjInfo(*row) for row in tab.get("objects", ()))
-                    names = tab.get("object_names")
-                    if names is not None:
-                        objects = [ObjInfo(o.kind, nm) for o, nm in zip(objects, names,
-                                                                           strict=True)]
-                except (TypeError, ValueError) as e:
-                    raise F.TraceError(f"corrupt trace tables: {e}") from e
+                tab = _checked_table(F.decode_json(payload))
+                strings.extend(tab.get("strings", ()))
+                tasks.extend(TaskInfo(*row) for row in tab.get("tasks", ()))
+                objects.extend(ObjInfo(*row) for row in tab.get("objects", ()))
+                names = tab.get("object_names")
+                if names is not None:
+                    if len(names) != len(objects):
+                        raise F.TraceError("corrupt trace tables: object_names has "
+                                           f"{len(names)} names for {len(objects)} objects")
+                    objects = [ObjInfo(o.kind, nm) for o, nm in zip(objects, names,
+                                                                       strict=True)]
             elif tag == b"ENDT":
                 end = F.decode_json(payload)
-                if not isinstance(end, dict):
+                if not isinstance(end, dict) or not all(
+                        _is_int(end.get(k, 0)) for k in ("end_ns", "words")):
                     raise F.TraceError("corrupt trace end marker")
             else:
                 raise F.TraceError(f"corrupt trace (unknown chunk {tag!r})")
@@ -233,6 +264,9 @@ class Trace:
                     code = w[i]
                     if code == EVENT:
                         d = fields[nf]
+                        if type(d) is not dict:
+                            raise F.TraceError("corrupt trace (an event's fields are not a "
+                                               "dict)")
                         for v in d.values():
                             if type(v) not in _SCALAR:
                                 d = _normalize(d)
@@ -277,6 +311,8 @@ class Trace:
                         yield (F.SWITCH, wake, core, task)
                         i += 8
                         continue
+                    if code < 0:
+                        raise IndexError(code)
                     size = lengths[code] + 2
                     x = expand.get(code)
                     ev = tuple(w[i:i + size]) if x is None else x(w[i + 1:i + size])
@@ -290,9 +326,9 @@ class Trace:
                     elif code == F.START:
                         m = ids.get(ev[2], {})
                     yield ev
-            except (IndexError, TypeError) as e:
-                raise F.TraceError("corrupt trace (record runs past its chunk or names an "
-                                   "unknown string)") from e
+            except (IndexError, TypeError, KeyError, ValueError, AttributeError) as e:
+                raise F.TraceError("corrupt trace (an unknown record code, a record that runs "
+                                   "past its chunk, or an unknown string)") from e
 
     # ---------------------------------------------------------------- helpers
 

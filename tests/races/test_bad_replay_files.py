@@ -126,9 +126,7 @@ JSONISH = st.recursive(st.none() | st.booleans() | st.integers(-2**40, 2**40) |
                        st.dictionaries(st.text(max_size=6), inner, max_size=3), max_leaves=8)
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.data())
-def test_fuzz_fields_give_replay_file_errors_only(good, data):
+def _fuzz_fields(good: dict, data: st.DataObject) -> None:
     d = copy.deepcopy(good)
     for _ in range(data.draw(st.integers(1, 3))):
         key = data.draw(st.sampled_from(sorted(d) + ["extra"]))
@@ -137,3 +135,16 @@ def test_fuzz_fields_give_replay_file_errors_only(good, data):
         check_replay(d, REPLAY_FORMAT, REPLAY_VERSION)
     except ReplayFileError as e:
         assert e.field is not None and str(e)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_fuzz_fields_give_replay_file_errors_only(good, data):
+    _fuzz_fields(good, data)
+
+
+@pytest.mark.slow
+@settings(max_examples=20_000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_fuzz_fields_give_replay_file_errors_only_in_depth(good, data):
+    _fuzz_fields(good, data)

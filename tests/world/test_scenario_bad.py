@@ -129,18 +129,27 @@ def _check(text: str) -> None:
         assert str(e).startswith("fuzz:")
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.sampled_from(NUMERIC_LINES), BAD_VALUES)
-def test_fuzz_one_bad_number_in_the_reference(index: int, value: str) -> None:
+def _one_bad_number(index: int, value: str) -> None:
     lines = REFERENCE.splitlines()
     key = lines[index].split("=")[0].strip()
     lines[index] = f"{key} = {value}"
     _check("\n".join(lines))
 
 
-@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.data())
-def test_fuzz_byte_edits_of_the_reference(data: st.DataObject) -> None:
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(NUMERIC_LINES), BAD_VALUES)
+def test_fuzz_one_bad_number_in_the_reference(index: int, value: str) -> None:
+    _one_bad_number(index, value)
+
+
+@pytest.mark.slow
+@settings(max_examples=5000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(NUMERIC_LINES), BAD_VALUES)
+def test_fuzz_one_bad_number_in_the_reference_in_depth(index: int, value: str) -> None:
+    _one_bad_number(index, value)
+
+
+def _byte_edits(data: st.DataObject) -> None:
     text = REFERENCE
     for _ in range(data.draw(st.integers(1, 4))):
         at = data.draw(st.integers(0, len(text)))
@@ -153,6 +162,19 @@ def test_fuzz_byte_edits_of_the_reference(data: st.DataObject) -> None:
         else:
             text = text[:at] + piece + text[at + len(piece):]
     _check(text)
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_fuzz_byte_edits_of_the_reference(data: st.DataObject) -> None:
+    _byte_edits(data)
+
+
+@pytest.mark.slow
+@settings(max_examples=5000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_fuzz_byte_edits_of_the_reference_in_depth(data: st.DataObject) -> None:
+    _byte_edits(data)
 
 
 def test_schema_tables_all_have_a_fuzzable_line() -> None:
