@@ -24,6 +24,7 @@ from typing import Any
 
 from emu.arduino import Serial, millis
 from emu.freertos import (
+    cpu_us,
     pdMS_TO_TICKS,
     portENTER_CRITICAL,
     portEXIT_CRITICAL,
@@ -33,7 +34,7 @@ from emu.freertos import (
 )
 from emu.shared import Shared, shared_field
 from services.core.odometry_lib import Pose2D
-from services.costs import cost
+from services.costs import COSTS, cost
 from services.fixes import FAITHFUL, FirmwareFixes
 from services.util.task_util import STACK_KB, CreateTaskPSRAM
 
@@ -166,6 +167,8 @@ class PoseService:
         self.odom: Any = None
         self.task: Any = None
         self._grid = [0] * 64
+        self._n_updates = 0
+        self._n_beams = 0
         self.stats = PoseStats()
 
     # ---- set-up ---------------------------------------------------------------------------
@@ -317,6 +320,7 @@ class PoseService:
             return
         st.cycles += 1
         cost("pose.cycle")
+        self._n_updates = self._n_beams = 0
         self.predict(0.0, 0.0, 0.0, Q_POS_PER_S * dt, Q_YAW_PER_S * dt)
         obs = self._take_obs()
         if self.sweep_active_ and obs:
@@ -330,7 +334,15 @@ class PoseService:
         self._soft_walls()
         self._recal_trigger()
         self._sweep()
+        self._charge()
         self._publish()
+
+    def _charge(self) -> None:
+        """The CPU time of this cycle's updates and scan beams, as one annotation."""
+        u, b = COSTS["pose.update"], COSTS["pose.scan_beam"]
+        n_u, n_b = self._n_updates, self._n_beams
+        if n_u or n_b:
+            cpu_us(u.us * n_u + b.us * n_b, u.jitter_us + b.jitter_us)
 
     def _face_yaw_pass(self, known: list[tuple[TagObs, TagEntry]]) -> bool:
         any_update = False
@@ -342,7 +354,7 @@ class PoseService:
                 self.p22 = FACE_RESET_TO
                 Serial.printf("[Pose] face-yaw reset: tag%u innov=%.1fdeg\n", o.id,
                               math.degrees(nu))
-            cost("pose.update")
+            self._n_updates += 1
             self.update(0.0, 0.0, 1.0, nu, R_TAG_YAW_BASE + R_TAG_YAW_ANG * a * a)
             self.stats.yaw_updates += 1
             any_update = True
@@ -362,9 +374,8 @@ class PoseService:
             m = ARENA_MARGIN_MM
             if zx < -m or zx > w + m or zy < -m or zy > h + m:
                 continue
-            cost("pose.update")
+            self._n_updates += 2
             self.update(1.0, 0.0, 0.0, zx - self.x, r)
-            cost("pose.update")
             self.update(0.0, 1.0, 0.0, zy - self.y, r)
             self.stats.pos_updates += 1
 
@@ -398,7 +409,7 @@ class PoseService:
                 rm = g[row * 8 + col]
                 if rm < SCAN_MIN_MM or rm > SCAN_MAX_MM:
                     continue
-                cost("pose.scan_beam")
+                self._n_beams += 1
                 rm_h = rm * cth
                 beta = self.yaw + psi_o + az[col]
                 re, x_wall = self.ray_cast(self.x, self.y, beta)

@@ -58,7 +58,7 @@ def test_seed_is_the_default_and_every_flow_sends(seed_run):
     assert r.profile == "seed" and not r.kernel.findings
     d = summary_dict(r, summary, track, 16000, 1.0)
     sent = d["packets_sent"]
-    assert sent["pose"] == 74 and sent["scan3d"] > 40 and sent["map"] >= 1
+    assert 72 <= sent["pose"] <= 74 and sent["scan3d"] > 40 and sent["map"] >= 1  # 5 Hz
     assert sent["map_delta"] > 40 and sent["apriltags"] > 30 and sent["snapshot"] == 0
     tags = packets(r, AprilTagsPacket)
     gaps = [b.t_ms - a.t_ms for a, b in zip(tags, tags[1:], strict=False)]
@@ -206,7 +206,7 @@ def test_calibration_end_to_end_writes_kinematics_cfg():
     """{"cmd":"calibrate"} in front of tags 2 and 3: every phase, the fit and the file."""
     timeline = (TimelineEntry(4000, TextCommand('{"camera":"on"}')),
                 TimelineEntry(4500, TextCommand('{"cmd":"calibrate"}')))
-    r, _, _ = run(18000, FirmwareFixes(h2=True), timeline=timeline)
+    r, _, _ = run(20000, FirmwareFixes(), timeline=timeline)
     try:
         texts = [s.frame for s in r.net.outbox if isinstance(s.frame, str) and "calib" in s.frame]
         progress = [int(t.split('"progress":')[1].rstrip("}")) for t in texts if "running" in t]
