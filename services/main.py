@@ -219,7 +219,6 @@ class Firmware:
         self.runtime_cfg = AppConfig()
         self.cfg_loaded = False
         self.cfg_svc = ConfigService(fs, log=Serial.println)
-        self.cfg_svc.on_write = self._flash_write
         self.pose = PoseBus()
         self.odom = OdomService(fixes)
         self.motion = MotionService(fixes)
@@ -357,9 +356,6 @@ class Firmware:
             Serial.println("[BugBot] WARNING: failed to recreate I2C mutex")
         else:
             Serial.println("[BugBot] I2C mutex recreated")
-
-    def _flash_write(self, _path: str) -> None:
-        cost("flash.write_file")
 
     def load_config(self) -> None:
         """Defaults, mount, write missing files, parse the four files, push motion, print."""

@@ -160,7 +160,6 @@ class ConfigService:
         self.log = log
         self.warnings: list[str] = []
         self.available = False
-        self.on_write: Callable[[str], None] | None = None  # each file write (flash cost)
 
     def _note(self, line: str) -> None:
         """An emulator-side note (not firmware output)."""
@@ -267,8 +266,6 @@ class ConfigService:
     def _write(self, section: SectionSpec, values: object) -> bool:
         """saveText_: open for write (truncate), write, close; prints its failures."""
         data = format_section(section, values)
-        if self.on_write is not None:
-            self.on_write(section.path)
         f = self.fs.open(section.path, "w")
         if f is None:
             self._print("open_failed", section.path)

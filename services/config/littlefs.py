@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 
+from emu.flash import littlefs_file_write
+
 BLOCK_SIZE = 4096
 DEFAULT_TOTAL_BYTES = 1_441_792  # 0x160000: a typical 8 MB-flash "spiffs" partition
 
@@ -64,9 +66,12 @@ class FsFile:
         return self._path.stat().st_size
 
     def close(self) -> None:
-        """Close the file (idempotent)."""
+        """Close the file (idempotent); a written file is committed to flash, stalling both
+        cores for the erase and program times (emu/flash.py, H22c; nothing outside a task)."""
         if not self._fh.closed:
             self._fh.close()
+            if self._mode in ("w", "a"):
+                littlefs_file_write(self._written)
 
     def __enter__(self) -> FsFile:
         return self

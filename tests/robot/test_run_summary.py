@@ -48,7 +48,7 @@ def test_odom_reports_its_calibration_and_its_periodic_loop_as_phases():
     rows, line = _phases(FirmwareFixes(h2=True), 4000)  # h2: the IMU is ready at ~2.6 s
     assert [r["phase"] for r in rows] == ["init+calib", "periodic"]
     init, loop = rows
-    assert init["from_ms"] == pytest.approx(539, abs=2) and init["to_ms"] == loop["from_ms"]
+    assert init["from_ms"] == pytest.approx(573, abs=2) and init["to_ms"] == loop["from_ms"]
     assert 2000 < loop["from_ms"] < 3500
     assert loop["rate_hz"] == pytest.approx(200, rel=0.03)  # its own rate, not the run's
     assert loop["period_p50_ms"] == pytest.approx(5.0, abs=0.01)

@@ -116,7 +116,8 @@ def fixed() -> Any:
 # ---------------------------------------------------------------------- boot
 
 
-BOOT_LINES = [  # serial-log.md "Default boot", lines 1-33, less the services not ported here
+BOOT_LINES = [  # serial-log.md "Default boot", lines 1-33: the lines of main.cpp, ConfigService,
+    # WiFiService and the drivers (the other services' lines are checked where they are ported)
     "", "[BugBot] setup()", "[BugBot] wake cause=0, sleepSwitch=1 (RUN)",
     "[BugBot] I2C mutex recreated",
     "[CONFIG] Loading /config/wifi.cfg", "[CONFIG] Loading /config/motion.cfg",
@@ -131,24 +132,25 @@ BOOT_LINES = [  # serial-log.md "Default boot", lines 1-33, less the services no
     "[WiFi] stop(): before mode=0 status=254", "[WiFi] stop(): after mode=0 status=254",
     "[WiFi] AP: SSID='bugbot_setup'", "[WiFi] AP up: 192.168.4.1",
     "[WiFi] TX task started (pose=5 Hz, lidar=5 Hz)",
-    # MidiService and TinyML are not ported: lines 23-25 and 27 absent
     "[BugBot] mDNS ready: http://bugbot.local/config",
-    "[CameraAPI] MJPEG stream on :81/mjpeg", "[ArUco] detector allocated in PSRAM",
-    "[WS] CONNECT id=1 ip=192.168.4.2 t=1189 clients=1",  # the scenario's host joins at once
-    "[Cam] suspended, XCLK LOW", "[BugBot] camera suspended on startup (thermal test)",
+    "[BugBot] camera suspended on startup (thermal test)",
     "[BugBot] IP=192.168.4.1  UI: http://192.168.4.1/config",
     "[BugBot] mDNS UI: http://bugbot.local/config",
     "[LidarLib] resolution after set: 64 (8x8 OK)", "[LidarLib] begin ok \u2014 8x8 mode, 15 Hz",
     "[LidarLib] setRangingFrequency(30) rejected by sensor",
 ]
+OTHER_SERVICES = ("[Pose]", "[Arena]", "[CameraAPI]", "[ArUco]", "[Cam]", "[TinyML]", "[MIDI]",
+                  "[Calib]", "[WS] ")  # [WS] lines may come at any point after "AP up"
 
 
 def test_boot_log_is_the_firmwares_with_virtual_timestamps(faithful: Run) -> None:
     r = faithful
-    assert [line for _, line in r.log[:len(BOOT_LINES)]] == BOOT_LINES
+    mine = [line for _, line in r.log if not line.startswith(OTHER_SERVICES)]
+    assert mine[:len(BOOT_LINES)] == BOOT_LINES
     assert r.log[0][0] == 200.0  # the 200 ms Serial wait
     assert r.line_ms("[BugBot] I2C mutex recreated") == pytest.approx(207, abs=0.1)
     cfg = r.line_ms("[CONFIG] system bootDelay=")
+    assert cfg - 207 == pytest.approx(6 + 46.4, abs=1)  # config load + arena.cfg's flash write
     usb = r.line_ms("[BugBot] usb init")
     assert usb - cfg == pytest.approx(300, abs=0.5)  # boot_delay_ms
     scan = r.line_ms("[I2C scan] devices at:")
@@ -313,7 +315,7 @@ def test_serial_shell_sets_and_saves() -> None:
     robot = build_robot(dataclasses.replace(default_scenario(), timeline=()))
     try:
         feed_serial(robot.kernel, "help\nteleop_timeout_ms=250\nbogus\n", at_ms=2500)
-        robot.run(until_ms=2600)
+        robot.run(until_ms=2800)  # the save: four files, ~46 ms of flash stall each
         fw = robot.app.firmware
         log = robot.kernel.log
         at = log.index("[CFG] Commands:")
