@@ -68,7 +68,9 @@ def _skip_space(s: str, i: int) -> int:
 
 
 def scan_long(s: str, start: int = 0) -> Scan:
-    """C `atol`/`strtol(.., 10)`: spaces, sign, leading digits; none -> 0; clamp to +-INT32_MAX."""
+    """C `atol`/`strtol(.., 10)` with a 32-bit long: spaces, sign, leading digits; none -> 0;
+    out of range saturates to LONG_MAX or LONG_MIN (newlib's strtol), so "-2147483648" is
+    LONG_MIN exactly and "-2147483649" overflows to it."""
     i = _skip_space(s, start)
     neg = False
     if i < len(s) and s[i] in "+-":
@@ -80,8 +82,9 @@ def scan_long(s: str, start: int = 0) -> Scan:
     if j == i:
         return Scan(0, start)
     digits = s[i:j].lstrip("0") or "0"
-    overflow = len(digits) > 10 or int(digits) > INT32_MAX
-    value = INT32_MAX if overflow else int(digits)
+    limit = INT32_MAX + 1 if neg else INT32_MAX  # |LONG_MIN| = LONG_MAX + 1
+    overflow = len(digits) > 10 or int(digits) > limit
+    value = limit if overflow else int(digits)
     return Scan(-value if neg else value, j, overflow, True)
 
 

@@ -129,7 +129,7 @@ def test_bad_bool_keeps_previous_value(word):
     ("- 5", 0, "not a number"),
     ("-1", 4294967295, "negative, wraps as uint32"),
     ("99999999999", 2147483647, "outside the int32 range, clamped"),
-    ("-99999999999", 2147483649, "outside the int32 range, clamped; negative, wraps as uint32"),
+    ("-99999999999", 2147483648, "outside the int32 range, clamped; negative, wraps as uint32"),
     ("0x10", 0, "trailing text 'x10' ignored"),
     ("1e3", 1, "trailing text 'e3' ignored"),
 ])
