@@ -14,6 +14,7 @@ SUBCOMMAND_MODULES = (
     "emu.cli_trace",
     "emu.cli_explore",
     "emu.cli_bench",
+    "robot.cli_serve",
 )
 
 
@@ -30,8 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
         try:
             mod = importlib.import_module(name)
         except ModuleNotFoundError as e:
-            if e.name == name:
-                continue
+            if e.name is not None and (name == e.name or name.startswith(e.name + ".")):
+                continue  # the module (or its package, e.g. robot/ before a reinstall) is absent
             raise
         mod.register(sub)
     return p
