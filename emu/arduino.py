@@ -138,7 +138,8 @@ class HardwareSerial:
         return self.print(*values, "\r\n")
 
     def printf(self, fmt: str, *args: Any) -> int:
-        return self.print(fmt % args if args else fmt)
+        from emu.c_printf import c_format  # C printf semantics (%lu, %u of -1, %02X, ...)
+        return self.print(c_format(fmt, *args))
 
     def write(self, data: Any) -> int:
         if isinstance(data, int):
