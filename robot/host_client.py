@@ -92,8 +92,8 @@ class RobotClient:
         """Open the WebSocket and start reading."""
         self._session = aiohttp.ClientSession()
         try:
-            self._ws = await self._session.ws_connect(self.url, timeout=timeout_s,
-                                                      autoping=True)
+            self._ws = await asyncio.wait_for(self._session.ws_connect(self.url, autoping=True),
+                                              timeout_s)
         except BaseException:
             await self._session.close()
             raise
