@@ -236,3 +236,65 @@ def test_robot_rtos_objects_are_named_as_the_firmware_names_them() -> None:
     assert {"g_i2cMutex", "Wire.lock (HAL)", "DroidChime.queue_", "WebWS.sendMtx_",
             "AsyncTCP _async_queue"} <= m.names
     assert not [n for n in m.names if "@" in n], m.names  # no creation-site names
+
+
+# ---------------------------------------------------------------------- sleep switch lines
+
+
+def _robot_with_switch(low_from_ms: float | None, until_ms: float) -> list[str]:
+    import dataclasses
+
+    from emu.assembly import build_robot
+    from services.config.robot_config import ROBOT_CONFIG
+    from world.scenario import default_scenario
+    robot = build_robot(dataclasses.replace(default_scenario(), timeline=()))
+    pin = ROBOT_CONFIG.pins.sleep_toggle
+    try:
+        if low_from_ms == 0:
+            robot.kernel.pins.set_driver(pin, lambda: 0)
+            robot.run(until_ms=until_ms)
+        else:
+            assert low_from_ms is not None
+            robot.run(until_ms=low_from_ms)
+            robot.kernel.pins.set_driver(pin, lambda: 0)
+            robot.run(until_ms=until_ms)
+        return list(robot.kernel.log)
+    finally:
+        robot.close()
+
+
+def test_switch_at_sleep_on_power_up_prints_the_deep_sleep_lines() -> None:
+    log = _robot_with_switch(0, 1500)
+    assert log[:3] == ["", "[BugBot] setup()", "[BugBot] wake cause=0, sleepSwitch=0 (SLEEP)"]
+    assert log[-2:] == ["[BugBot] Switch is in SLEEP position at boot",
+                        "[BugBot] Entering deep sleep immediately"]
+    assert "[I2C scan] devices at: 0x29 0x40 0x68 0x70" not in log
+
+
+def test_switch_moved_to_sleep_cycles_through_the_minimal_sleep_boot() -> None:
+    log = _robot_with_switch(3000, 3600)
+    at = log.index("[BugBot] Sleep switch moved to SLEEP")
+    cycle = ["[BugBot] Sleep switch moved to SLEEP", "[BugBot] scheduling minimal sleep boot"]
+    assert log[at:at + 2] == cycle
+    rest = [x for x in log[at + 2:] if not x.startswith(("ets ", "rst:"))]  # the ROM's lines
+    assert rest[:7] == ["", "[BugBot] minimal-sleep boot", "[BugBot] minimal sleep-entry boot",
+                        "[BugBot] sleep toggle not stable LOW on minimal boot, aborting",
+                        "[BugBot] usb init: 0"] + cycle  # H20: the endless cycle
+
+
+def test_usb_plug_prints_a_transition_line() -> None:
+    import dataclasses
+
+    from emu.assembly import build_robot
+    from services.config.robot_config import ROBOT_CONFIG
+    from world.scenario import default_scenario
+    robot = build_robot(dataclasses.replace(default_scenario(), timeline=()))
+    try:
+        robot.run(until_ms=2500)
+        robot.kernel.pins.set_driver(ROBOT_CONFIG.pins.usb_detect, lambda: 1)
+        robot.run(until_ms=2600)
+        log = list(robot.kernel.log)
+    finally:
+        robot.close()
+    assert log.count("[BugBot] usb init: 0") == 1
+    assert log[-1] == "[BugBot] usb transition: 0 -> 1"
