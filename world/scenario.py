@@ -358,7 +358,7 @@ MAX_TEXT = 65_536  # characters in one host text frame
 MAX_ENTRIES = {"obstacles": 200, "tags": 100, "arena.tags": 64, "timeline": 10_000,
                "faults": 1000}
 """Most entries of each array of tables (bounds the world's construction and the run's work)."""
-MAX_FILE_BYTES = 8 * 1024 * 1024
+MAX_FILE_BYTES = 2 * 1024 * 1024
 MAX_NESTING = 8  # arrays or inline tables inside each other; the schema needs 1
 
 TOP_FIELDS = (
@@ -578,7 +578,7 @@ def _shown(value: Any, most: int = 80) -> str:
 def parse_scenario(text: str, name: str = "scenario", source: str | None = None) -> Scenario:
     """Parse and validate scenario TOML text; `name` is used when the file sets none."""
     source = source or name
-    _check_nesting(text, source)
+    _prescan(text, source)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -736,12 +736,27 @@ def _check_time(r: _Reader, path: Path, t_ms: float, last: float, duration_ms: f
         r.fail(path + ("t_ms",), t_ms, f"must be <= duration_ms ({duration_ms:g})")
 
 
-def _check_nesting(text: str, source: str) -> None:
-    """Reject arrays or inline tables nested deeper than MAX_NESTING, naming the line."""
+def _prescan(text: str, source: str) -> None:
+    """Before tomllib parses anything: reject arrays or inline tables nested deeper than
+    MAX_NESTING and more [[array]] entries than MAX_ENTRIES allows, naming the line (so a
+    file with 10^6 obstacles fails at once instead of after minutes of parsing)."""
+    counts: dict[str, int] = {}
+    for m in _ARRAY_HEADER.finditer(text):
+        name = re.sub(r"\s", "", m.group(1))
+        counts[name] = counts.get(name, 0) + 1
+        most = MAX_ENTRIES.get(name)
+        if most is not None and counts[name] > most:
+            line = text.count("\n", 0, m.start()) + 1
+            raise ScenarioError(f"{source}:{line}: {name} = <more than {most} entries>: at most "
+                                f"{most} entries (a bound on the world's construction and the "
+                                f"run's work)", key=name, line=line, source=source)
     number = line_deeper_than(text, MAX_NESTING)
     if number is not None:
         raise ScenarioError(f"{source}:{number}: arrays or inline tables nested more than "
                             f"{MAX_NESTING} deep (the schema needs 1)", line=number, source=source)
+
+
+_ARRAY_HEADER = re.compile(r"^[ \t]*\[\[([A-Za-z0-9_. \t]+)\]\]", re.MULTILINE)
 
 
 def load_scenario(path: str | FsPath) -> Scenario:

@@ -82,6 +82,14 @@ def test_arrays_of_tables_are_bounded(array: str) -> None:
     parse_scenario("".join(f"[[{array}]]\n{entry}" for _ in range(min(most, 50))))
 
 
+def test_a_million_obstacles_fail_before_tomllib_parses_them(monkeypatch) -> None:
+    import world.scenario as S
+    monkeypatch.setattr(S.tomllib, "loads", lambda text: pytest.fail("tomllib was called"))
+    text = "[[obstacles]]\nkind = 'box'\n" * 1_000_000
+    e = _error(text)
+    assert e.key == "obstacles" and e.line == 2 * MAX_ENTRIES["obstacles"] + 1
+
+
 def test_non_utf8_file_names_the_line_and_byte(tmp_path: Path) -> None:
     path = tmp_path / "latin1.toml"
     path.write_bytes(b"seed = 1\n\nname = 'caf\xe9'\n")
