@@ -6,7 +6,9 @@
   off (kernel findings and the check only) and with the default detector set;
 * the probability that one PCT run (depth 2) exposes the lost update, measured over N runs,
   against PCT's guaranteed lower bound ``1 / (n (k L)^(d-1))`` (:func:`emu.strategies.pct_bound`),
-  and the same for Random for comparison.
+  and the same for Random for comparison;
+* the runs PCT, focus and Random need to find a depth-3 bug among two background tasks
+  (``tests/races/deep/noisy_depth3.py``), median of 10 seeds.
 
 Goal: at least 1,000 schedules per second on one core.
 
@@ -19,14 +21,16 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from emu.detectors import default_detectors  # noqa: E402
-from emu.explore import RunSpec, make_strategy  # noqa: E402
+from emu.explore import RunSpec, explore, make_strategy  # noqa: E402
 from emu.strategies import DEFAULT_MAX_DELAY_US, Perturb, pct_bound  # noqa: E402
+from tests.races.deep import noisy_depth3  # noqa: E402
 from tests.races.zoo import lost_update  # noqa: E402
 
 
@@ -42,9 +46,29 @@ def rate(spec: RunSpec, strategy: str, runs: int, k_points: int) -> tuple[float,
     return runs / dt, fails / runs
 
 
+def deep_runs_to_find(budget: int, seeds: int = 10) -> None:
+    """Runs each strategy needs to find the noisy depth-3 bug: the median over ``seeds``."""
+    m = noisy_depth3
+    print(f"noisy depth-3 bug ({m.__name__}): runs to find it, median of {seeds} seeds "
+          f"(budget {budget} runs; '>' marks seeds that did not find it)")
+    for strat in ("pct", "focus", "random"):
+        found = []
+        r = None
+        for seed in range(seeds):
+            r = explore(m.buggy, runs=budget, strategy=strat, depth=3, seed=seed,
+                        until_ms=m.UNTIL_MS, check=m.check, detectors=None,
+                        minimize_failure=False)
+            found.append(r.runs if r.failed else budget + 1)
+        med = statistics.median(found)
+        shown = " ".join(str(n) if n <= budget else f">{budget}" for n in found)
+        print(f"  {strat:6s}: median {med:7.1f}   k = {r.choice_points}   [{shown}]")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3000)
+    ap.add_argument("--deep-runs", type=int, default=3000,
+                    help="run budget per seed for the noisy depth-3 bug")
     ap.add_argument("--no-robot", action="store_true", help="skip the robot figures")
     ap.add_argument("--robot-runs", type=int, default=40)
     ap.add_argument("--robot-scratch-runs", type=int, default=6)
@@ -71,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
             if strat == "pct" else ""
         print(f"  {strat:6s}: {p:.4f} ({args.runs} runs){extra}")
     print("(the race detector finds this bug in the nominal run: probability 1)")
+    deep_runs_to_find(args.deep_runs)
     if not args.no_robot:
         from bench import robot_explore_bench
         robot_explore_bench.main(["--runs", str(args.robot_runs), "--scratch-runs",

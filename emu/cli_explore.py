@@ -11,6 +11,7 @@ from typing import Any
 
 from emu.cli_args import count, ms, natural, output_path, positive_ms, positive_seconds
 from emu.detectors import DETECTORS, Accept, default_detectors
+from emu.explore import STRATEGIES
 from emu.strategies import DEFAULT_MAX_DELAY_US
 
 
@@ -22,7 +23,8 @@ def register(subparsers: Any) -> None:
                    "'robot' (the whole robot: see the robot options)")
     p.add_argument("--runs", type=count, default=None,
                    help="schedules to run (default 1000; 100 for the robot)")
-    p.add_argument("--strategy", choices=("pct", "random"), default="pct")
+    p.add_argument("--strategy", choices=STRATEGIES, default="pct",
+                   help="pct (default), focus (PCT aimed at shared objects) or random")
     p.add_argument("--depth", type=count, default=2, help="PCT depth (default 2)")
     p.add_argument("--seed", type=natural, default=0)
     p.add_argument("--until-ms", type=positive_ms, default=1000.0, help="virtual time per run")

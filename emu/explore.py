@@ -30,6 +30,7 @@ from typing import Any
 from emu.choice import Strategy
 from emu.detectors import Accept, DetectorSet, accepted, default_detectors, from_config, rank
 from emu.errors import Finding
+from emu.focus import InteractionProfile
 from emu.kernel import Kernel
 from emu.replay_file import check_replay, read_replay_json
 from emu.strategies import DEFAULT_MAX_DELAY_US, PCT, Perturb, Random
@@ -373,9 +374,16 @@ class ExploreResult:
                 f"({len(self.replay.log)} of {self.original_choices} answers): {plan}")
 
 
+STRATEGIES = ("pct", "focus", "random")
+
+
 def make_strategy(strategy: str | Callable[[int], Strategy], run: int, *, seed: int,
-                  depth: int, k: int, max_delay_us: int) -> Strategy:
-    """The strategy of run number ``run`` (run 0 is always the nominal schedule)."""
+                  depth: int, k: int, max_delay_us: int,
+                  points: tuple[int, ...] | None = None) -> Strategy:
+    """The strategy of run number ``run`` (run 0 is always the nominal schedule).
+
+    "focus" is PCT with its change points among ``points`` (the nominal run's scheduling
+    points before operations on objects two or more tasks use: :mod:`emu.focus`)."""
     if run == 0:
         return Perturb((), max_delay_us=max_delay_us)
     s = seed * 1_000_003 + run
@@ -383,10 +391,12 @@ def make_strategy(strategy: str | Callable[[int], Strategy], run: int, *, seed: 
         return strategy(run)
     if strategy == "pct":
         return PCT(s, depth, k=k, max_delay_us=max_delay_us)
+    if strategy == "focus":
+        return PCT(s, depth, k=k, max_delay_us=max_delay_us, points=points)
     if strategy == "random":
         return Random(s, max_delay_us=max_delay_us)
-    raise ValueError(f"unknown strategy {strategy!r}: 'pct', 'random' or a factory run -> "
-                     f"Strategy")
+    raise ValueError(f"unknown strategy {strategy!r}: one of {', '.join(STRATEGIES)} or a "
+                     f"factory run -> Strategy")
 
 
 def explore(app_main: Callable[[], Any], *, runs: int = 1000,
@@ -427,9 +437,14 @@ def explore(app_main: Callable[[], Any], *, runs: int = 1000,
         raise ValueError(f"detectors must be 'default', a DetectorSet or None, not {detectors!r}")
     spec = RunSpec(app_main, until_ms, seed if kernel_seed is None else kernel_seed, detectors,
                    check, fail_on, accept, max_delay_us)
-    kernel, finding = spec.run(Perturb((), max_delay_us=max_delay_us))
+    profile = InteractionProfile() if strategy == "focus" else None
+    kernel, finding = spec.run(Perturb((), max_delay_us=max_delay_us),
+                               monitors=[profile] if profile else ())
     n_points = max(1, kernel.n_choices)
-    params = {"seed": seed, "depth": depth, "k": n_points, "max_delay_us": max_delay_us}
+    params: dict[str, Any] = {"seed": seed, "depth": depth, "k": n_points,
+                              "max_delay_us": max_delay_us}
+    if profile is not None:
+        params["points"] = profile.points()
     warnings: dict[tuple[str, tuple[str, ...]], Finding] = {}
     fail_run = 0 if finding is not None else None
     done = 1

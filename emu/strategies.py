@@ -112,24 +112,35 @@ class PCT(Strategy):
     """
 
     def __init__(self, seed: int = 0, depth: int = 2, *, k: int = 1000,
-                 max_delay_us: int = DEFAULT_MAX_DELAY_US) -> None:
+                 max_delay_us: int = DEFAULT_MAX_DELAY_US,
+                 points: Sequence[int] | None = None) -> None:
         if depth < 1:
             raise ValueError(f"PCT depth must be >= 1, not {depth}")
         self.seed = seed
         self.depth = depth
         self.k = max(1, int(k))
         self.max_delay_us = max_delay_us
-        self._r = random.Random(f"pct:{seed}:{depth}:{self.k}")
+        #: focus indices: each change point falls among them with even odds, else anywhere
+        #: in [0, k) (a timing bug may need a hold where no shared object is touched)
+        self.points = tuple(points) if points else None
+        tag = f":{len(self.points)}" if self.points else ""
+        self._r = random.Random(f"pct:{seed}:{depth}:{self.k}{tag}")
         self._ladder = delay_ladder(max_delay_us)
         self.change_points: dict[int, int] = {}
-        for j in range(depth - 1):
-            i = self._r.randrange(self.k)
+        for j in range(min(depth - 1, self.k)):
+            i = self._change_point()
             while i in self.change_points:
-                i = self._r.randrange(self.k)
+                i = self._change_point()
             self.change_points[i] = j
         self._rank: dict[int, float] = {}
         self._low = 0.0
         self._kernel: Any = None
+
+    def _change_point(self) -> int:
+        r = self._r
+        if self.points and r.random() < 0.5:
+            return self.points[r.randrange(len(self.points))]
+        return r.randrange(self.k)
 
     def begin(self, kernel: Any) -> None:
         self._kernel = kernel

@@ -1,0 +1,1 @@
+"""Bugs that need several holds, among busy tasks that share nothing with them."""
