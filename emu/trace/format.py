@@ -30,7 +30,9 @@ readers expand them into the records of :data:`RECORDS` (the common variants are
 shorter: a "ready" state has no reason or object, an API call's success is in its code, an
 exit has no spin time; a WAKE implies its task's "ready"). An ``EVENT`` takes the next dict of
 its EVTF chunk as its fields. Every payload is covered by its
-CRC, checked before it is decoded; read traces you made, not ones from strangers.
+CRC, checked before it is decoded, and readers check the types of what they decode: a damaged
+or crafted chunk is a :class:`TraceError`, and an EVTF is walked (:func:`check_marshal`) before
+marshal loads it, so only data, never code, is unmarshalled.
 """
 
 from __future__ import annotations
