@@ -411,7 +411,7 @@ TOF_FIELDS = (
 )
 CAMERA_FIELDS = (
     _f("x_mm", 55.0, **MOUNT), _f("y_mm", 0.0, **MOUNT), _f("z_mm", 45.0, gt=0, le=1000),
-    _f("pitch_deg", 0.0, gt=-60, lt=60), _f("fov_h_deg", 66.0, gt=0, lt=170),
+    _f("pitch_deg", 0.0, gt=-60, lt=60), _f("fov_h_deg", 66.0, ge=10, lt=170),
     _f("gain", 1.0, gt=0, le=100), _f("brightness_noise", 0.0, ge=0, le=255),
     _b("motion_blur", False), _f("exposure_ms", 10.0, ge=0, le=1000),
     _i("supersample", 3, ge=1, le=8), _i("background_shade", 60, **SHADE),
