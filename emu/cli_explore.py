@@ -263,7 +263,7 @@ def cmd_replay_robot(args: argparse.Namespace) -> int:
     if recorder is not None:
         _write_trace(recorder, args.trace)
         print(f"trace: {args.trace} (the window)")
-    return 0 if run.reproduced else 3
+    return 0 if run.ok else 3
 
 
 #: Trace file suffixes written by an exporter of emu.trace (module, function); others are the

@@ -984,10 +984,16 @@ class RobotReplayRun:
     same_hash: bool
     divergence: str | None
 
+    @property
+    def ok(self) -> bool:
+        """The saved failure and the saved event hash, both (what ``replay`` exits 0 on)."""
+        return self.reproduced and self.same_hash
+
     def __str__(self) -> str:
         what = str(self.finding) if self.finding else "no failure"
-        verdict = "reproduced exactly" if self.reproduced and self.same_hash else (
-            "reproduced (different event hash)" if self.reproduced else "NOT reproduced")
+        verdict = "reproduced exactly" if self.ok else (
+            "NOT reproduced: same failure, different event hash" if self.reproduced
+            else "NOT reproduced")
         extra = f"; diverged: {self.divergence}" if self.divergence else ""
         return f"{what}\n{verdict} (hash {self.result.event_hash}){extra}"
 
