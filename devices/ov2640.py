@@ -69,6 +69,7 @@ class OV2640:
         self.inits = 0
         self.frames_rendered = 0
         self.pid = OV2640_PID
+        self.init_ns = INIT_NS
 
     def init(self, pixel_format: str, frame_size: str, fb_count: int, t_ns: int) -> bool:
         """Configure and start streaming; frames complete from t_ns + FIRST_FRAME_NS on."""

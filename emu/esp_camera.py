@@ -1,7 +1,8 @@
 """The esp32-camera driver API (esp_camera.h, img_converters.h) as firmware code calls it.
 
 `esp_camera_init(config)` starts the sensor found in ``k.hw["camera"]`` (no sensor: an error,
-as a board without the module); `esp_camera_fb_get()` blocks the calling task (an I/O wait)
+as a board without the module; the sensor says how long its init takes, ``init_ns``);
+`esp_camera_fb_get()` blocks the calling task (an I/O wait)
 until the grab-latest queue has a frame, up to the driver's 4 s timeout; `esp_camera_fb_return`
 gives a buffer back; `esp_camera_sensor_get()` returns the sensor control block (mirror,
 contrast, sharpness, exposure/gain automation, raw register writes); `frame2jpg` is the
@@ -91,11 +92,10 @@ def esp_camera_init(config: camera_config_t) -> int:
     dev = k.hw.get("camera")
     if dev is None:
         return ESP_ERR_NOT_FOUND
-    from devices.ov2640 import INIT_NS
     if dev.initialised:
         k.report("camera", "esp_camera_init on a running camera driver (CameraService::resume "
                  "does not check that the camera already runs, firmware-locking.md H7)")
-    k.block_ns(INIT_NS, "io", dev)
+    k.block_ns(dev.init_ns, "io", dev)
     ok = dev.init(config.pixel_format, config.frame_size, config.fb_count, k.now_ns)
     return ESP_OK if ok else ESP_FAIL
 
