@@ -22,9 +22,10 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def test_serve_process_sigint_complete_session(tmp_path, capsys):
     session = tmp_path / "s.session"
+    trace = tmp_path / "live.bbtrace"
     cmd = [sys.executable, "-m", "emu.cli", "serve", "--http-port", "0", "--camera-port", "0",
            "--debug-port", "0", "--fast-boot-ms", "4500", "--fix", "h2", "--record",
-           str(session)]
+           str(session), "--trace", str(trace)]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     p = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
@@ -61,7 +62,8 @@ def test_serve_process_sigint_complete_session(tmp_path, capsys):
     t.join(10)
     out = "".join(lines)
     assert "BugBot emulator serving" in out and "http://127.0.0.1:" in out
-    assert "session written to" in out
+    assert "session written to" in out and f"trace written to {trace}" in out
+    assert trace.stat().st_size > 1000
     s = load_session(session)
     assert s.end is not None and s.end["inputs"] == len(s.inputs) >= 7
     assert main(["replay-session", str(session)]) == 0
