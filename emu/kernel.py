@@ -100,7 +100,7 @@ class Task:
         "id", "name", "base_prio", "prio", "affinity", "state", "core", "last_core", "fn",
         "arg", "stack_bytes", "glet", "is_idle", "is_isr", "wait_obj", "wait_reason",
         "wake_result", "wake_gen", "forever", "cost_left", "cost_end", "cost_gen",
-        "cost_deadline", "held", "notify_value", "notify_state", "site", "caps", "extra",
+        "cost_deadline", "held", "hold_ns", "notify_value", "notify_state", "site", "caps", "extra",
         "__weakref__",
     )
 
@@ -130,6 +130,7 @@ class Task:
         self.cost_gen = 0
         self.cost_deadline = False
         self.held: list[Any] = []
+        self.hold_ns = 0  # exploration holds injected into this task (not firmware time)
         self.notify_value = 0
         self.notify_state = 0
         self.site = site
@@ -414,6 +415,7 @@ class Kernel:
             return
         d = self.choose("delay", s.max_delay_us + 1, task)
         if d:
+            task.hold_ns += d * 1000
             self.cpu_ns(d * 1000)
 
     def _livelock_sample(self) -> None:

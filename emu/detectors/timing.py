@@ -109,6 +109,11 @@ class Deadlines(Detector):
     ``periods`` ({task name: period ms}) also checks the gap between a task's activations (when
     it first runs after a delay) against its period plus ``slack_ms``, which catches periodic
     tasks written with ``vTaskDelay``.
+
+    Only overruns the chip could show count: the holds an exploration injected into the task
+    itself during the period (``Task.hold_ns``; no interrupt or stall on the chip stops a
+    running high-priority task for that long) are taken off its lateness first. Holds of other
+    tasks stay in: they stand for the ordering changes the schedule explores.
     """
 
     name = "deadline"
@@ -127,10 +132,28 @@ class Deadlines(Detector):
         self.last: dict[int, int] = {}
         self.pending: set[int] = set()
         self.reported: set[str] = set()
+        # task id -> its hold_ns at its last activation / at its last xTaskDelayUntil wait
+        self.hold_act: dict[int, int] = {}
+        self.hold_wait: dict[int, int] = {}
+
+    @staticmethod
+    def _held_since(task: Any, marks: dict[int, int]) -> int:
+        """Exploration hold the task got since its mark in ``marks``; moves the mark."""
+        held = task.hold_ns - marks.get(task.id, 0)
+        marks[task.id] = task.hold_ns
+        return held
 
     def event(self, t_ns: int, actor: Any, kind: str, fields: dict[str, Any]) -> None:
         if kind != "overrun":
             return
+        if actor is not None and not actor.is_isr:
+            k = self.k
+            wake_ns = k.boot_ns + fields.get("wake", 0) * 1_000_000
+            late = t_ns - wake_ns
+            # holds since it last waited (on time): an overrun does not wait, so lateness
+            # and holds both accumulate until it does
+            if actor.hold_ns - self.hold_wait.get(actor.id, 0) >= late:
+                return  # the holds made it late, not the firmware
         name = fields.get("task") or (actor.name if actor is not None else "?")
         site = port_site(2)
         self.emit("deadline_overrun", f"deadline overrun: xTaskDelayUntil in '{name}' at "
@@ -139,6 +162,8 @@ class Deadlines(Detector):
                   sites=(site,))
 
     def task_state(self, t_ns: int, task: Any, state: str, reason: str | None, obj: Any) -> None:
+        if state == "blocked" and reason == "delay_until":
+            self.hold_wait[task.id] = task.hold_ns
         if state == "blocked" and reason in ("delay", "delay_until") and task.name in self._limit:
             self.pending.add(task.id)
 
@@ -148,10 +173,11 @@ class Deadlines(Detector):
         self.pending.discard(nxt.id)
         last = self.last.get(nxt.id)
         self.last[nxt.id] = t_ns
+        held = self._held_since(nxt, self.hold_act)
         if last is None or nxt.name in self.reported:
             return
         gap = t_ns - last
-        if gap > self._limit[nxt.name]:
+        if gap - held > self._limit[nxt.name]:
             self.reported.add(nxt.name)
             self.emit("deadline_overrun", f"deadline overrun: '{nxt.name}' activated "
                       f"{gap / 1e6:.3f} ms after its previous activation (period "
