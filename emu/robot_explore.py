@@ -326,6 +326,7 @@ class WindowResult:
     accepted: dict[str, int] = field(default_factory=dict)
     divergence: str | None = None
     end_ms: float = 0.0
+    points: tuple[int, ...] | None = None  # "profile" jobs: the focus points, window-relative
 
     @property
     def failure(self) -> Finding | None:
@@ -355,8 +356,11 @@ class WindowSpec:
 
         Jobs: ``("run", r, params)`` explore's run *r*; ``("plan", plan)`` a Perturb plan;
         ``("schedule", s)`` a drawn :class:`emu.testing.Schedule`; ``("replay", log)`` a saved
-        log with absolute indices."""
+        log with absolute indices; ``("profile",)`` the nominal window, measuring the focus
+        strategy's points (:mod:`emu.focus`)."""
         kind = job[0]
+        if kind == "profile":
+            return Perturb((), max_delay_us=self.max_delay_us), True
         if kind == "run":
             return make_strategy(self.strategy, job[1], **job[2]), True
         if kind == "plan":
@@ -395,6 +399,11 @@ class Booted:
             dets = _detectors_from_config(spec.detectors, dict(spec.names))
         mons = ([dets] if dets is not None else []) + [m() for m in spec.target.monitors]
         mons.extend(monitors)
+        profile = None
+        if job[0] == "profile":
+            from emu.focus import InteractionProfile
+            profile = InteractionProfile()
+            mons.append(profile)
         for m in mons:
             k.attach(m)
             if hasattr(m, "on_start"):
@@ -415,10 +424,12 @@ class Booted:
         warnings = [_finding_json(w) for w in k.findings if w.severity == "warning"]
         if private_fs and robot._temp is not None:
             shutil.rmtree(robot._temp, ignore_errors=True)  # the child's copy of the LittleFS
+        points = None if profile is None else tuple(
+            i - self.base for i in profile.points() if i >= self.base)
         return WindowResult(_finding_json(f) if f is not None else None, k.event_hash(),
                             [tuple(e) for e in k.choice_log], self.base,
                             k.n_choices - self.base, warnings, counts, divergence,
-                            k.now_ns / 1e6)
+                            k.now_ns / 1e6, points)
 
     def verdict(self) -> tuple[Finding | None, dict[str, int]]:
         """The first finding at ``fail_on`` or worse not accepted, else a failed check."""
@@ -704,12 +715,16 @@ def explore_robot(target: RobotTarget, *, runs: int = 100,
             warnings.setdefault((f.kind, f.sites), f)
 
     try:
-        first = runner.run(("plan", ()))  # run 0: the nominal window
+        # run 0: the nominal window (measuring the focus points when the strategy needs them)
+        first = runner.run(("profile",) if strategy == "focus" else ("plan", ()))
         first_s = time.perf_counter() - t0
         note(first)
         hashes.append(first.event_hash)
         k_points = max(1, first.window_choices)
-        params = {"seed": seed, "depth": depth, "k": k_points, "max_delay_us": max_delay_us}
+        params: dict[str, Any] = {"seed": seed, "depth": depth, "k": k_points,
+                                  "max_delay_us": max_delay_us}
+        if strategy == "focus":
+            params["points"] = first.points
         done = 1
         fail_run: int | None = 0 if first.finding is not None else None
         if progress:

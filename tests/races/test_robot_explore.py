@@ -262,3 +262,18 @@ def test_cli_saves_and_replays_a_robot_failure(tmp_path):
     assert fail.returncode == 1 and "replay: bugbot-emu replay" in fail.stdout
     rep = _cli("replay", str(tmp_path / "f.json"))
     assert rep.returncode == 0 and "reproduced exactly" in rep.stdout, rep.stdout + rep.stderr
+
+
+@needs_fork
+def test_the_focus_strategy_measures_its_points_in_the_window():
+    spec = WindowSpec(SHORT, None, strategy="focus")
+    r = make_runner(spec, 1, "fork")
+    try:
+        prof = r.run(("profile",))
+    finally:
+        r.close()
+    assert prof.points and all(0 <= i < prof.window_choices for i in prof.points)
+    kw = dict(runs=3, strategy="focus", detectors=None, keep_hashes=True)
+    forked = explore_robot(SHORT, snapshot="fork", **kw)
+    scratch = explore_robot(SHORT, snapshot="scratch", **kw)
+    assert forked.hashes == scratch.hashes and len(set(forked.hashes)) >= 2
