@@ -24,6 +24,7 @@ database); the ``BUGBOT_HYPOTHESIS_PROFILE`` environment variable picks one.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from collections.abc import Callable, Iterable
@@ -43,7 +44,7 @@ from emu.kernel import Kernel
 from emu.strategies import DEFAULT_MAX_DELAY_US, PCT, Perturb
 
 __all__ = [
-    "Schedule", "ScheduleFailure", "choice_points", "race_runner", "race_settings",
+    "Schedule", "ScheduleFailure", "choice_points", "examples_for", "race_runner", "race_settings",
     "replay_dir", "robot_schedules", "run_schedule", "schedules",
 ]
 
@@ -68,9 +69,25 @@ def active_profile() -> str:
     return os.environ.get("BUGBOT_HYPOTHESIS_PROFILE") or "ci"
 
 
-def race_settings(**overrides: Any) -> settings:
-    """Settings for a race test: the active profile's values plus ``overrides``."""
+def examples_for(hit_rate: float, confidence: float = 0.95) -> int:
+    """Schedules needed to show, with ``confidence``, a bug one schedule in ``1/hit_rate``
+    shows: ``ln(1 - confidence) / ln(1 - hit_rate)``, rounded up."""
+    if not 0 < hit_rate < 1 or not 0 < confidence < 1:
+        raise ValueError(f"hit_rate and confidence must be in (0, 1), not {hit_rate!r} and "
+                         f"{confidence!r}")
+    return math.ceil(math.log(1 - confidence) / math.log(1 - hit_rate))
+
+
+def race_settings(hit_rate: float | None = None, confidence: float = 0.95,
+                  **overrides: Any) -> settings:
+    """Settings for a race test: the active profile's values plus ``overrides``.
+
+    ``hit_rate``: the smallest fraction of schedules the test must be able to catch a bug in;
+    it raises ``max_examples`` to :func:`examples_for` (the profile's 200 examples catch a 1.8 %
+    bug with 97 % confidence, a 0.2 % one with 33 %)."""
     kw = dict(PROFILES[active_profile()])
+    if hit_rate is not None:
+        kw["max_examples"] = max(kw["max_examples"], examples_for(hit_rate, confidence))
     kw.update(overrides)
     return settings(**kw)
 

@@ -25,3 +25,14 @@ def test_minimize_false_reports_the_schedule_as_run(tmp_path: object) -> None:
     with pytest.raises(ScheduleFailure) as exc:
         run_schedule(qo.buggy, drawn, replay_dir="", minimize=False, **kw)
     assert exc.value.schedule == drawn
+
+
+def test_race_settings_sizes_a_test_for_a_hit_rate() -> None:
+    from emu.testing import examples_for, race_settings
+    assert examples_for(0.018) == 165 and examples_for(0.002) == 1497
+    assert examples_for(0.002, 0.99) == 2301
+    assert race_settings(hit_rate=0.002).max_examples == 1497
+    assert race_settings(hit_rate=0.5).max_examples == 200  # never below the profile's
+    assert race_settings(hit_rate=0.002, max_examples=50).max_examples == 50
+    with pytest.raises(ValueError, match="hit_rate"):
+        examples_for(0.0)
