@@ -118,13 +118,18 @@ def _post_config(fw: Any, req: HttpRequest) -> HttpReply:
 
 def _static(fw: Any, path: str) -> HttpReply | None:
     fs = fw.fs
+    path = path.split("\0", 1)[0]  # a C string: a decoded %00 ends the path
     if path.endswith("/"):
         path += DEFAULT_FILE
     for name, extra in ((path, ()), (path + ".gz", (("Content-Encoding", "gzip"),))):
-        if fs.exists(name) and fs.host_path(name).is_file():
-            data = fs.read_bytes(name)
-            if data is not None:
-                return HttpReply(200, (("Content-Type", content_type_for(path)),) + extra, data)
+        try:
+            if not (fs.exists(name) and fs.host_path(name).is_file()):
+                continue
+        except (OSError, ValueError):  # a name the host cannot hold (too long): no such file
+            return None
+        data = fs.read_bytes(name)
+        if data is not None:
+            return HttpReply(200, (("Content-Type", content_type_for(path)),) + extra, data)
     return None
 
 

@@ -53,6 +53,21 @@ def test_camera_suspended_then_on(srv):
     r = request("GET", url(srv, "camera", "/camera.jpg"), timeout_s=40)
     assert r.status == 500 and r.headers["Access-Control-Allow-Origin"] == "*"
 
+    # /mjpeg while suspended: the first boundary, then nothing (the loop polls for a frame)
+    with socket.create_connection(("127.0.0.1", srv.ports["camera"]), timeout=2) as c:
+        c.sendall(b"GET /mjpeg HTTP/1.1\r\nHost: x\r\n\r\n")
+        got = b""
+        try:
+            for _ in range(100):
+                piece = c.recv(65536)
+                if not piece:
+                    break
+                got += piece
+        except TimeoutError:
+            pass
+    assert got.startswith(b"HTTP/1.1 200") and b"image/jpeg" not in got.partition(b"\r\n\r\n")[2]
+    # (the stream blocks port 81 until the camera runs and its first send fails: as the robot)
+
     async def camera_on():
         async with RobotClient(f"ws://127.0.0.1:{srv.ports['http']}/ws") as bot:
             await bot.camera(True)

@@ -8,7 +8,7 @@ import gzip
 import pytest
 
 from robot.http_routes import CONTENT_TYPES, content_type_for
-from robot.testing import get, request, served, url
+from robot.testing import get, request, served, status, url
 
 
 @pytest.fixture(scope="module")
@@ -72,3 +72,13 @@ def test_content_type_table():
     assert content_type_for("/x.woff2") == "font/woff2"
     assert content_type_for("/README") == "text/plain"
     assert len({s for s, _ in CONTENT_TYPES}) == len(CONTENT_TYPES)
+
+
+def test_odd_paths_answer_and_the_robot_keeps_running(srv):
+    for path in ("/%00", "/index.html%00.js", "/" + "a" * 3000, "/../../../etc/passwd",
+                 "/js/../index.html", "/%ff%fe"):
+        r = request("GET", url(srv, "http", path))
+        assert r.status in (200, 500), (path, r.status)
+    assert get(url(srv, "http", "/index.html%00.js")).body.endswith(b"hello")  # C string
+    assert get(url(srv, "http", "/../../../etc/passwd")).status == 500  # never above the FS
+    assert status(srv)["ended"] is False and status(srv)["findings"] == []
