@@ -18,7 +18,41 @@ from emu.kernel import (
     portMAX_DELAY,
     tskNO_AFFINITY,
 )
+from emu.queue_set import (
+    xQueueAddToSet,
+    xQueueCreateSet,
+    xQueueRemoveFromSet,
+    xQueueSelectFromSet,
+    xQueueSelectFromSetFromISR,
+)
 from emu.rtos_objects import EventGroup, PortMux, Queue, Semaphore
+from emu.stream_buffer import (
+    vMessageBufferDelete,
+    vStreamBufferDelete,
+    xMessageBufferCreate,
+    xMessageBufferCreateStatic,
+    xMessageBufferIsEmpty,
+    xMessageBufferIsFull,
+    xMessageBufferNextLengthBytes,
+    xMessageBufferReceive,
+    xMessageBufferReceiveFromISR,
+    xMessageBufferReset,
+    xMessageBufferSend,
+    xMessageBufferSendFromISR,
+    xMessageBufferSpacesAvailable,
+    xStreamBufferBytesAvailable,
+    xStreamBufferCreate,
+    xStreamBufferCreateStatic,
+    xStreamBufferIsEmpty,
+    xStreamBufferIsFull,
+    xStreamBufferReceive,
+    xStreamBufferReceiveFromISR,
+    xStreamBufferReset,
+    xStreamBufferSend,
+    xStreamBufferSendFromISR,
+    xStreamBufferSetTriggerLevel,
+    xStreamBufferSpacesAvailable,
+)
 from emu.timers import (
     esp_timer_create,
     esp_timer_delete,
@@ -29,13 +63,27 @@ from emu.timers import (
     esp_timer_stop,
     pcTimerGetName,
     pvTimerGetTimerID,
+    uxTimerGetReloadMode,
+    vTimerSetReloadMode,
+    vTimerSetTimerID,
     xTimerChangePeriod,
+    xTimerChangePeriodFromISR,
     xTimerCreate,
+    xTimerCreateStatic,
     xTimerDelete,
+    xTimerGetExpiryTime,
+    xTimerGetPeriod,
+    xTimerGetReloadMode,
+    xTimerGetTimerDaemonTaskHandle,
     xTimerIsTimerActive,
+    xTimerPendFunctionCall,
+    xTimerPendFunctionCallFromISR,
     xTimerReset,
+    xTimerResetFromISR,
     xTimerStart,
+    xTimerStartFromISR,
     xTimerStop,
+    xTimerStopFromISR,
 )
 
 pdTRUE = 1
@@ -124,6 +172,51 @@ def xTaskCreateStaticPinnedToCore(pvTaskCode: Callable, pcName: str, ulStackDept
     return t
 
 
+def xTaskCreateStatic(pvTaskCode: Callable, pcName: str, ulStackDepth: int, pvParameters: Any,
+                      uxPriority: int, puxStackBuffer: Any, pxTaskBuffer: Any) -> Any:
+    """xTaskCreateStaticPinnedToCore with no affinity; returns the handle."""
+    return xTaskCreateStaticPinnedToCore(pvTaskCode, pcName, ulStackDepth, pvParameters,
+                                         uxPriority, puxStackBuffer, pxTaskBuffer,
+                                         tskNO_AFFINITY)
+
+
+def uxTaskGetNumberOfTasks() -> int:
+    """Tasks the kernel manages: the two idle tasks, "Tmr Svc", and every task not deleted
+    (ESP-IDF's ipc0/ipc1 tasks, and esp_timer until first used, are not modelled)."""
+    return sum(1 for t in _k().tasks if t.state != "deleted")
+
+
+taskSCHEDULER_SUSPENDED, taskSCHEDULER_NOT_STARTED, taskSCHEDULER_RUNNING = 0, 1, 2
+
+
+def xTaskGetSchedulerState() -> int:
+    """The calling core's scheduler state (ESP-IDF: per core)."""
+    k = _k()
+    a = k.actor
+    if a is None or a.core is None:
+        return taskSCHEDULER_NOT_STARTED
+    return taskSCHEDULER_SUSPENDED if k.cores[a.core].sched_suspended else \
+        taskSCHEDULER_RUNNING
+
+
+def xTaskGetCoreID(xTask: Any) -> int:
+    """The core a task is pinned to, or tskNO_AFFINITY (``None``: the caller)."""
+    k = _k()
+    t = xTask if xTask is not None else k.current_task
+    return tskNO_AFFINITY if t.affinity is None else t.affinity
+
+
+xTaskGetAffinity = xTaskGetCoreID
+
+
+def xTaskAbortDelay(xTask: Any) -> int:
+    """Force a blocked task out of its wait: its call returns as on a timeout; pdFAIL if the
+    task was not blocked."""
+    k = _k()
+    k.sched_point()
+    return pdPASS if k.abort_delay(xTask) else pdFAIL
+
+
 def vTaskDelete(xTaskToDelete: Any) -> None:
     """Delete a task; ``None`` deletes the caller."""
     _k().delete_task(xTaskToDelete)
@@ -190,7 +283,17 @@ def xPortGetCoreID() -> int:
     return a.core
 
 
+# eTaskState: the kernel's state names (eRunning == "running", ...), so a state compares
+# equal to both the constant and the name
+eRunning, eReady, eBlocked, eSuspended, eDeleted = "running", "ready", "blocked", \
+    "suspended", "deleted"
+
+
 def eTaskGetState(xTask: Any) -> str:
+    """The task's state; a task woken while its core's scheduler is suspended is eBlocked
+    until xTaskResumeAll (it waits on the pending-ready list)."""
+    if xTask is None:
+        xTask = _k().current_task
     return xTask.state
 
 
@@ -277,6 +380,34 @@ def xSemaphoreCreateRecursiveMutex() -> Semaphore:
     return Semaphore(_k(), "recursive_mutex", 1, 1, site=_site())
 
 
+def _static(obj: Any, buf: Any, what: str) -> Any:
+    if buf is None:
+        obj.k._misuse(f"{what}: NULL static buffer")
+    obj.static = True
+    return obj
+
+
+def xSemaphoreCreateBinaryStatic(pxSemaphoreBuffer: Any) -> Semaphore:
+    return _static(Semaphore(_k(), "binary", 1, 0, site=_site()), pxSemaphoreBuffer,
+                   "xSemaphoreCreateBinaryStatic")
+
+
+def xSemaphoreCreateCountingStatic(uxMaxCount: int, uxInitialCount: int,
+                                   pxSemaphoreBuffer: Any) -> Semaphore:
+    return _static(Semaphore(_k(), "counting", uxMaxCount, uxInitialCount, site=_site()),
+                   pxSemaphoreBuffer, "xSemaphoreCreateCountingStatic")
+
+
+def xSemaphoreCreateMutexStatic(pxMutexBuffer: Any) -> Semaphore:
+    return _static(Semaphore(_k(), "mutex", 1, 1, site=_site()), pxMutexBuffer,
+                   "xSemaphoreCreateMutexStatic")
+
+
+def xSemaphoreCreateRecursiveMutexStatic(pxMutexBuffer: Any) -> Semaphore:
+    return _static(Semaphore(_k(), "recursive_mutex", 1, 1, site=_site()), pxMutexBuffer,
+                   "xSemaphoreCreateRecursiveMutexStatic")
+
+
 def xSemaphoreTake(xSemaphore: Semaphore, xBlockTime: int) -> int:
     if xSemaphore is None:
         _obj(xSemaphore, "xSemaphoreTake")
@@ -298,16 +429,21 @@ def xSemaphoreGiveRecursive(xMutex: Semaphore) -> int:
 
 
 def xSemaphoreTakeFromISR(xSemaphore: Semaphore, pxHigherPriorityTaskWoken: Any = None) -> int:
+    """xQueueReceiveFromISR on the semaphore: a mutex taken here gets no holder."""
     s = _obj(xSemaphore, "xSemaphoreTakeFromISR")
-    if s.is_mutex:
-        s.k._misuse(f"xSemaphoreTakeFromISR on {s.describe()} (mutexes are not ISR-safe)")
+    if s.deleted:
+        s._alive("xSemaphoreTakeFromISR")
     if s.count > 0:
         s._acquire(None)
         return pdTRUE
+    if s.k._mon:
+        s.k._api_event("take", s, False, 0)
     return pdFALSE
 
 
 def xSemaphoreGiveFromISR(xSemaphore: Semaphore, pxHigherPriorityTaskWoken: Any = None) -> int:
+    """xQueueGiveFromISR: pdFALSE if the count is at its maximum; a mutex must have no holder
+    (configASSERT)."""
     s = _obj(xSemaphore, "xSemaphoreGiveFromISR")
     return _from_isr(s.k, pxHigherPriorityTaskWoken, lambda: s.give(from_isr=True))
 
@@ -361,6 +497,16 @@ def portYIELD_FROM_ISR(xHigherPriorityTaskWoken: Any = pdTRUE) -> None:
 
 def xQueueCreate(uxQueueLength: int, uxItemSize: int) -> Queue:
     return Queue(_k(), uxQueueLength, uxItemSize, site=_site())
+
+
+def xQueueCreateStatic(uxQueueLength: int, uxItemSize: int, pucQueueStorageBuffer: Any,
+                       pxQueueBuffer: Any) -> Queue:
+    """A queue in caller-provided memory (the storage may be NULL only for 0-byte items)."""
+    q = Queue(_k(), uxQueueLength, uxItemSize, site=_site())
+    if pucQueueStorageBuffer is None and uxItemSize:
+        q.k._misuse("xQueueCreateStatic: NULL pucQueueStorageBuffer for items of "
+                    f"{uxItemSize} bytes")
+    return _static(q, pxQueueBuffer, "xQueueCreateStatic")
 
 
 def xQueueSend(xQueue: Queue, pvItemToQueue: Any, xTicksToWait: int) -> int:
@@ -433,28 +579,44 @@ def xQueueReceiveFromISR(xQueue: Queue, pvBuffer: Any,
     return r
 
 
+def xQueuePeekFromISR(xQueue: Queue, pvBuffer: Any) -> int:
+    """The front item without removing it; a semaphore cannot be peeked (configASSERT)."""
+    q = _obj(xQueue, "xQueuePeekFromISR")
+    if not isinstance(q, Queue):
+        q.k._misuse(f"xQueuePeekFromISR on {q.describe()}: a semaphore cannot be peeked")
+    ok, item = q.peek_from_isr()
+    if ok:
+        _set_out(pvBuffer, item)
+    return pdTRUE if ok else pdFALSE
+
+
 def uxQueueMessagesWaiting(xQueue: Queue) -> int:
+    """Items in a queue; a semaphore's count (its handle is a queue handle)."""
     q = _obj(xQueue, "uxQueueMessagesWaiting")
-    q._alive("uxQueueMessagesWaiting")
-    return len(q.items)
+    if q.deleted:
+        q._alive("uxQueueMessagesWaiting")
+    if q.__class__ is Queue:
+        return len(q.items)
+    return q.messages_waiting()
 
 
 uxQueueMessagesWaitingFromISR = uxQueueMessagesWaiting
 
 
 def uxQueueSpacesAvailable(xQueue: Queue) -> int:
+    """Free slots of a queue; a semaphore's ``max - count``."""
     q = _obj(xQueue, "uxQueueSpacesAvailable")
     q._alive("uxQueueSpacesAvailable")
-    return q.length - len(q.items)
+    return q.spaces_available()
 
 
 def xQueueReset(xQueue: Queue) -> int:
+    """Empty a queue (or set a semaphore's count to 0, see Semaphore.reset); pdPASS."""
     q = _obj(xQueue, "xQueueReset")
+    q.k.sched_point()
     q._alive("xQueueReset")
-    q.items.clear()
-    w = q.senders.pop()
-    if w is not None:
-        q.k.wake(w, True, q)
+    q.reset()
+    q.k._maybe_yield()
     return pdPASS
 
 
@@ -537,6 +699,14 @@ def xTaskNotifyFromISR(xTaskToNotify: Any, ulValue: int, eAction: int,
                      lambda: _notify(k, xTaskToNotify, ulValue, eAction))
 
 
+def xTaskNotifyAndQueryFromISR(xTaskToNotify: Any, ulValue: int, eAction: int,
+                               pulPreviousNotifyValue: Any,
+                               pxHigherPriorityTaskWoken: Any = None) -> int:
+    k = _k()
+    return _from_isr(k, pxHigherPriorityTaskWoken,
+                     lambda: _notify(k, xTaskToNotify, ulValue, eAction, pulPreviousNotifyValue))
+
+
 def _notify_block(k: Any, t: Any, ticks: int, reason: str) -> None:
     if ticks == 0:
         return
@@ -604,21 +774,232 @@ def ulTaskNotifyValueClear(xTask: Any, ulBitsToClear: int) -> int:
     return v
 
 
+# ---------------------------------------------------------------------- indexed notifications
+# Index 0 is the notification of the functions above (the TCB fields); the others live in
+# the task's ``extra["notify_array"]``. configTASK_NOTIFICATION_ARRAY_ENTRIES is 1 in ESP-IDF's
+# default sdkconfig (Kernel(freertos_config=...) raises it, up to 32).
+
+def _index(k: Any, i: int, what: str) -> int:
+    n = k.config["configTASK_NOTIFICATION_ARRAY_ENTRIES"]
+    if not 0 <= i < n:
+        k._misuse(f"{what}: index {i} out of range (configASSERT: index < "
+                  f"configTASK_NOTIFICATION_ARRAY_ENTRIES = {n})")
+    return i
+
+
+def _slot(k: Any, t: Any, i: int) -> list:
+    arr = t.extra.get("notify_array")
+    if arr is None:
+        n = k.config["configTASK_NOTIFICATION_ARRAY_ENTRIES"]
+        arr = t.extra["notify_array"] = [[0, _NOT_WAITING] for _ in range(n)]
+    return arr[i]
+
+
+def _notify_at(k: Any, t: Any, i: int, value: int, action: int, prev_ref: Any = None) -> int:
+    """xTaskGenericNotify at index ``i`` (> 0)."""
+    if t is None:
+        k._misuse("xTaskNotifyIndexed: NULL task handle")
+    if t.state == "deleted":
+        k._misuse(f"xTaskNotifyIndexed to deleted task '{t.name}'")
+    slot = _slot(k, t, i)
+    _set_out(prev_ref, slot[0])
+    prev_state = slot[1]
+    slot[1] = _RECEIVED
+    result = pdPASS
+    if action == eSetBits:
+        slot[0] = (slot[0] | value) & 0xFFFFFFFF
+    elif action == eIncrement:
+        slot[0] = (slot[0] + 1) & 0xFFFFFFFF
+    elif action == eSetValueWithOverwrite:
+        slot[0] = value & 0xFFFFFFFF
+    elif action == eSetValueWithoutOverwrite:
+        if prev_state != _RECEIVED:
+            slot[0] = value & 0xFFFFFFFF
+        else:
+            result = pdFAIL
+    elif action != eNoAction:
+        k._misuse(f"xTaskNotifyIndexed: unknown eNotifyAction {action}")
+    obj = ("notify", t, i)
+    if k._mon:
+        k._api_event("notify", t, bool(result), slot[0])
+        for hook in k._h.sync:
+            hook(k.now_ns, k.actor, obj, True)
+    if prev_state == _WAITING and t.state == "blocked":
+        k.wake(t, True, obj)
+    return result
+
+
+def _gen_notify(what: str, t: Any, i: int, value: int, action: int, prev: Any,
+                woken: Any, isr: bool) -> int:
+    k = _k()
+    _index(k, i, what)
+    if isr:
+        if i == 0:
+            return _from_isr(k, woken, lambda: _notify(k, t, value, action, prev))
+        return _from_isr(k, woken, lambda: _notify_at(k, t, i, value, action, prev))
+    k.sched_point()
+    r = _notify(k, t, value, action, prev) if i == 0 else _notify_at(k, t, i, value, action,
+                                                                       prev)
+    k._maybe_yield()
+    return r
+
+
+def xTaskNotifyIndexed(xTaskToNotify: Any, uxIndexToNotify: int, ulValue: int,
+                       eAction: int) -> int:
+    return _gen_notify("xTaskNotifyIndexed", xTaskToNotify, uxIndexToNotify, ulValue, eAction,
+                       None, None, False)
+
+
+def xTaskNotifyAndQueryIndexed(xTaskToNotify: Any, uxIndexToNotify: int, ulValue: int,
+                               eAction: int, pulPreviousNotifyValue: Any) -> int:
+    return _gen_notify("xTaskNotifyAndQueryIndexed", xTaskToNotify, uxIndexToNotify, ulValue,
+                       eAction, pulPreviousNotifyValue, None, False)
+
+
+def xTaskNotifyGiveIndexed(xTaskToNotify: Any, uxIndexToNotify: int) -> int:
+    return _gen_notify("xTaskNotifyGiveIndexed", xTaskToNotify, uxIndexToNotify, 0, eIncrement,
+                       None, None, False)
+
+
+def xTaskNotifyIndexedFromISR(xTaskToNotify: Any, uxIndexToNotify: int, ulValue: int,
+                              eAction: int, pxHigherPriorityTaskWoken: Any = None) -> int:
+    return _gen_notify("xTaskNotifyIndexedFromISR", xTaskToNotify, uxIndexToNotify, ulValue,
+                       eAction, None, pxHigherPriorityTaskWoken, True)
+
+
+def xTaskNotifyAndQueryIndexedFromISR(xTaskToNotify: Any, uxIndexToNotify: int, ulValue: int,
+                                      eAction: int, pulPreviousNotifyValue: Any,
+                                      pxHigherPriorityTaskWoken: Any = None) -> int:
+    return _gen_notify("xTaskNotifyAndQueryIndexedFromISR", xTaskToNotify, uxIndexToNotify,
+                       ulValue, eAction, pulPreviousNotifyValue, pxHigherPriorityTaskWoken, True)
+
+
+def vTaskNotifyGiveIndexedFromISR(xTaskToNotify: Any, uxIndexToNotify: int,
+                                  pxHigherPriorityTaskWoken: Any = None) -> None:
+    _gen_notify("vTaskNotifyGiveIndexedFromISR", xTaskToNotify, uxIndexToNotify, 0, eIncrement,
+                None, pxHigherPriorityTaskWoken, True)
+
+
+def ulTaskNotifyTakeIndexed(uxIndexToWaitOn: int, xClearCountOnExit: int,
+                            xTicksToWait: int) -> int:
+    k = _k()
+    if _index(k, uxIndexToWaitOn, "ulTaskNotifyTakeIndexed") == 0:
+        return ulTaskNotifyTake(xClearCountOnExit, xTicksToWait)
+    k.sched_point()
+    t = k.current_task
+    if t is None:
+        k._misuse("ulTaskNotifyTakeIndexed outside a task")
+    slot = _slot(k, t, uxIndexToWaitOn)
+    obj = ("notify", t, uxIndexToWaitOn)
+    if slot[0] == 0 and xTicksToWait:
+        slot[1] = _WAITING
+        k.block("notify_take", obj, xTicksToWait)
+    v = slot[0]
+    if v:
+        slot[0] = 0 if xClearCountOnExit else v - 1
+        if k._mon:
+            for hook in k._h.sync:
+                hook(k.now_ns, t, obj, False)
+    if k._mon:
+        k._api_event("notify_take", t, bool(v), v)
+    slot[1] = _NOT_WAITING
+    return v
+
+
+def xTaskNotifyWaitIndexed(uxIndexToWaitOn: int, ulBitsToClearOnEntry: int,
+                           ulBitsToClearOnExit: int, pulNotificationValue: Any,
+                           xTicksToWait: int) -> int:
+    k = _k()
+    if _index(k, uxIndexToWaitOn, "xTaskNotifyWaitIndexed") == 0:
+        return xTaskNotifyWait(ulBitsToClearOnEntry, ulBitsToClearOnExit, pulNotificationValue,
+                               xTicksToWait)
+    k.sched_point()
+    t = k.current_task
+    if t is None:
+        k._misuse("xTaskNotifyWaitIndexed outside a task")
+    slot = _slot(k, t, uxIndexToWaitOn)
+    obj = ("notify", t, uxIndexToWaitOn)
+    if slot[1] != _RECEIVED:
+        slot[0] &= ~ulBitsToClearOnEntry & 0xFFFFFFFF
+        if xTicksToWait:
+            slot[1] = _WAITING
+            k.block("notify_wait", obj, xTicksToWait)
+    _set_out(pulNotificationValue, slot[0])
+    got = slot[1] == _RECEIVED
+    if got:
+        slot[0] &= ~ulBitsToClearOnExit & 0xFFFFFFFF
+        if k._mon:
+            for hook in k._h.sync:
+                hook(k.now_ns, t, obj, False)
+    if k._mon:
+        k._api_event("notify_wait", t, got, slot[0])
+    slot[1] = _NOT_WAITING
+    return pdTRUE if got else pdFALSE
+
+
+def xTaskNotifyStateClearIndexed(xTask: Any, uxIndexToClear: int) -> int:
+    k = _k()
+    if _index(k, uxIndexToClear, "xTaskNotifyStateClearIndexed") == 0:
+        return xTaskNotifyStateClear(xTask)
+    t = xTask if xTask is not None else k.current_task
+    slot = _slot(k, t, uxIndexToClear)
+    was = slot[1] == _RECEIVED
+    if was:
+        slot[1] = _NOT_WAITING
+    return pdTRUE if was else pdFALSE
+
+
+def ulTaskNotifyValueClearIndexed(xTask: Any, uxIndexToClear: int, ulBitsToClear: int) -> int:
+    k = _k()
+    if _index(k, uxIndexToClear, "ulTaskNotifyValueClearIndexed") == 0:
+        return ulTaskNotifyValueClear(xTask, ulBitsToClear)
+    t = xTask if xTask is not None else k.current_task
+    slot = _slot(k, t, uxIndexToClear)
+    v = slot[0]
+    slot[0] &= ~ulBitsToClear & 0xFFFFFFFF
+    return v
+
+
 # ---------------------------------------------------------------------- event groups
 
 def xEventGroupCreate() -> EventGroup:
     return EventGroup(_k(), site=_site())
 
 
+def xEventGroupCreateStatic(pxEventGroupBuffer: Any) -> EventGroup:
+    return _static(EventGroup(_k(), site=_site()), pxEventGroupBuffer,
+                   "xEventGroupCreateStatic")
+
+
 def xEventGroupSetBits(xEventGroup: EventGroup, uxBitsToSet: int) -> int:
     return _obj(xEventGroup, "xEventGroupSetBits").set(uxBitsToSet)
 
 
+def _set_bits_callback(g: EventGroup, bits: int) -> None:
+    """vEventGroupSetBitsCallback: runs in the timer service task."""
+    g.set(bits)
+
+
+def _clear_bits_callback(g: EventGroup, bits: int) -> None:
+    """vEventGroupClearBitsCallback: runs in the timer service task."""
+    g.clear(bits)
+
+
 def xEventGroupSetBitsFromISR(xEventGroup: EventGroup, uxBitsToSet: int,
                               pxHigherPriorityTaskWoken: Any = None) -> int:
+    """Deferred, as in FreeRTOS: a pended call that sets the bits when "Tmr Svc" runs;
+    pdFAIL if the timer command queue is full."""
     g = _obj(xEventGroup, "xEventGroupSetBitsFromISR")
-    return _from_isr(g.k, pxHigherPriorityTaskWoken,
-                     lambda: g.set(uxBitsToSet, from_isr=True) is not None)
+    g._alive("xEventGroupSetBitsFromISR")
+    return xTimerPendFunctionCallFromISR(_set_bits_callback, g, uxBitsToSet,
+                                         pxHigherPriorityTaskWoken)
+
+
+def xEventGroupClearBitsFromISR(xEventGroup: EventGroup, uxBitsToClear: int) -> int:
+    """Deferred to "Tmr Svc" like xEventGroupSetBitsFromISR; pdFAIL if its queue is full."""
+    g = _obj(xEventGroup, "xEventGroupClearBitsFromISR")
+    g._alive("xEventGroupClearBitsFromISR")
+    return xTimerPendFunctionCallFromISR(_clear_bits_callback, g, uxBitsToClear, None)
 
 
 def xEventGroupClearBits(xEventGroup: EventGroup, uxBitsToClear: int) -> int:
@@ -629,6 +1010,9 @@ def xEventGroupGetBits(xEventGroup: EventGroup) -> int:
     g = _obj(xEventGroup, "xEventGroupGetBits")
     g._alive("xEventGroupGetBits")
     return g.bits
+
+
+xEventGroupGetBitsFromISR = xEventGroupGetBits
 
 
 def xEventGroupWaitBits(xEventGroup: EventGroup, uxBitsToWaitFor: int, xClearOnExit: int,
@@ -710,10 +1094,24 @@ def cpu_us(us: float, jitter_us: int = 0) -> None:
 
 __all__ = [n for n in globals() if not n.startswith("_")] + [
     "portMAX_DELAY", "tskNO_AFFINITY", "configMAX_PRIORITIES", "configTICK_RATE_HZ",
-    "xTimerCreate", "xTimerStart", "xTimerStop", "xTimerReset", "xTimerChangePeriod",
-    "xTimerDelete", "xTimerIsTimerActive", "pvTimerGetTimerID", "pcTimerGetName",
     "esp_timer_create", "esp_timer_start_once", "esp_timer_start_periodic", "esp_timer_stop",
     "esp_timer_delete", "esp_timer_get_time", "esp_timer_is_active",
+    "xQueueAddToSet", "xQueueCreateSet", "xQueueRemoveFromSet", "xQueueSelectFromSet",
+    "xQueueSelectFromSetFromISR", "vMessageBufferDelete", "vStreamBufferDelete",
+    "xMessageBufferCreate", "xMessageBufferCreateStatic", "xMessageBufferIsEmpty",
+    "xMessageBufferIsFull", "xMessageBufferNextLengthBytes", "xMessageBufferReceive",
+    "xMessageBufferReceiveFromISR", "xMessageBufferReset", "xMessageBufferSend",
+    "xMessageBufferSendFromISR", "xMessageBufferSpacesAvailable", "xStreamBufferBytesAvailable",
+    "xStreamBufferCreate", "xStreamBufferCreateStatic", "xStreamBufferIsEmpty",
+    "xStreamBufferIsFull", "xStreamBufferReceive", "xStreamBufferReceiveFromISR",
+    "xStreamBufferReset", "xStreamBufferSend", "xStreamBufferSendFromISR",
+    "xStreamBufferSetTriggerLevel", "xStreamBufferSpacesAvailable", "pcTimerGetName",
+    "pvTimerGetTimerID", "uxTimerGetReloadMode", "vTimerSetReloadMode", "vTimerSetTimerID",
+    "xTimerChangePeriod", "xTimerChangePeriodFromISR", "xTimerCreate", "xTimerCreateStatic",
+    "xTimerDelete", "xTimerGetExpiryTime", "xTimerGetPeriod", "xTimerGetReloadMode",
+    "xTimerGetTimerDaemonTaskHandle", "xTimerIsTimerActive", "xTimerPendFunctionCall",
+    "xTimerPendFunctionCallFromISR", "xTimerReset", "xTimerResetFromISR", "xTimerStart",
+    "xTimerStartFromISR", "xTimerStop", "xTimerStopFromISR",
 ]
 __all__ = sorted(set(__all__) - {"annotations", "Any", "Callable", "current_kernel", "NS_PER_TICK",
                                  "EventGroup", "PortMux", "Queue", "Semaphore"})

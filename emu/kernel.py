@@ -41,6 +41,30 @@ SPIN_REWIN_LIMIT = 1
 
 READY, RUNNING, BLOCKED, SUSPENDED, DELETED = "ready", "running", "blocked", "suspended", "deleted"
 
+#: FreeRTOSConfig values that a program may change (``Kernel(freertos_config={...})``), with
+#: ESP-IDF's default sdkconfig values and the range its Kconfig allows.
+FREERTOS_CONFIG: dict[str, tuple[int, int, int]] = {
+    "configTIMER_QUEUE_LENGTH": (10, 1, 1 << 16),  # CONFIG_FREERTOS_TIMER_QUEUE_LENGTH
+    "configTIMER_TASK_PRIORITY": (1, 0, configMAX_PRIORITIES - 1),
+    "configTIMER_TASK_STACK_DEPTH": (2048, 1536, 1 << 20),
+    "configTASK_NOTIFICATION_ARRAY_ENTRIES": (1, 1, 32),
+}
+
+
+def _freertos_config(overrides: dict[str, int] | None) -> dict[str, int]:
+    """ESP-IDF's defaults with ``overrides`` applied; a clear error for an unknown key or a
+    value out of its Kconfig range."""
+    cfg = {k: v[0] for k, v in FREERTOS_CONFIG.items()}
+    for key, value in (overrides or {}).items():
+        if key not in FREERTOS_CONFIG:
+            raise ValueError(f"unknown FreeRTOS config {key!r} (known: "
+                             f"{', '.join(sorted(FREERTOS_CONFIG))})")
+        _, lo, hi = FREERTOS_CONFIG[key]
+        if not isinstance(value, int) or isinstance(value, bool) or not lo <= value <= hi:
+            raise ValueError(f"FreeRTOS config {key}={value!r} out of range {lo}..{hi}")
+        cfg[key] = value
+    return cfg
+
 _current: Kernel | None = None
 _SWITCHED: Any = object()  # a dispatch not caused by the previous task blocking
 
@@ -91,6 +115,9 @@ def _short(path: str) -> str:
         if i >= 0:
             return path[i + 1:]
     return path.rsplit("/", 1)[-1]
+
+
+_TIMEOUT_FN: Any = None  # Kernel._timeout (set below the class)
 
 
 class Task:
@@ -195,6 +222,21 @@ class Handle:
         return self.ev[2] is not None
 
 
+class _Aborted:
+    """What a blocked call gets back when xTaskAbortDelay ends its wait (false, as a timeout)."""
+
+    __slots__ = ()
+
+    def __bool__(self) -> bool:
+        return False
+
+    def __repr__(self) -> str:
+        return "ABORTED"
+
+
+ABORTED: Any = _Aborted()
+
+
 class _Restart(BaseException):
     """Unwinds the task that called esp_restart."""
 
@@ -205,7 +247,8 @@ class Kernel:
     ``Kernel(seed=0, strategy=None)``; ``k.run(app_main, until_ms=None)`` starts ``app_main`` as
     the first task (ESP-IDF's main task: core 0, priority 1) and returns when virtual time reaches
     ``until_ms``, when no task is left, or at a failure. ``stop_on``: "failure" (crash, misuse,
-    deadlock; the default), "finding" (any finding), or "never".
+    deadlock; the default), "finding" (any finding), or "never". ``freertos_config`` overrides
+    FreeRTOSConfig values (:data:`FREERTOS_CONFIG`: ESP-IDF's defaults), kept in ``k.config``.
     """
 
     # Slots keep attribute and method access on CPython's fast paths (an instance with more
@@ -225,11 +268,14 @@ class Kernel:
     def __init__(self, seed: int = 0, strategy: Strategy | None = None, *,
                  monitors: Iterable[Any] = (), stop_on: str = "failure",
                  task_return: str = "abort", livelock_limit: int = 200_000,
-                 boot_time_ms: float = 0.0) -> None:
+                 boot_time_ms: float = 0.0,
+                 freertos_config: dict[str, int] | None = None) -> None:
         if stop_on not in ("failure", "finding", "never"):
             raise ValueError(f"stop_on must be 'failure', 'finding' or 'never', not {stop_on!r}")
         if task_return not in ("abort", "delete"):
             raise ValueError(f"task_return must be 'abort' or 'delete', not {task_return!r}")
+        #: FreeRTOSConfig values (ESP-IDF defaults; see FREERTOS_CONFIG)
+        self.config = _freertos_config(freertos_config)
         self.seed = seed
         self.strategy = strategy
         self._strategy = None if strategy is None or type(strategy) is Strategy else strategy
@@ -448,8 +494,12 @@ class Kernel:
         return t
 
     def create_task(self, fn: Callable, name: str, stack: int, arg: Any, prio: int,
-                    affinity: int | None, site: str | None = None) -> Task:
-        """Create a task and make it ready (xTaskCreatePinnedToCore and friends)."""
+                    affinity: int | None, site: str | None = None,
+                    system: bool = False, waits_on: Any = None) -> Task:
+        """Create a task and make it ready (xTaskCreatePinnedToCore and friends). ``system``:
+        a service task of the RTOS ("Tmr Svc", "esp_timer"): it does not keep a run alive.
+        ``waits_on``: a queue the new task starts blocked on for ever, as if it had run to its
+        first receive (its first run, zero time, is skipped: no switch, no choice point)."""
         if self._dying:
             raise TaskKilled()
         if not 0 <= prio < configMAX_PRIORITIES:
@@ -467,11 +517,21 @@ class Kernel:
         t.state = BLOCKED  # not yet in the scheduler's view; _make_ready below
         self._remove_ready(t)
         t.glet = greenlet(self._task_main, self._sched)
-        self._n_active += 1
-        self._n_alive += 1
+        if system:
+            t.extra["system"] = True
+        else:
+            self._n_alive += 1
         if self._mon:
             for hook in self._h.task_create:
                 hook(self.now_ns, t, self.actor)
+        if waits_on is not None:
+            t.wait_obj = waits_on
+            t.wait_reason = "receive"
+            t.forever = True
+            t.wake_gen += 1
+            waits_on.receivers.add(t)  # (monitors hear of it when it is first woken: a
+            return t  # "blocked" state is only ever reported for the task leaving its core)
+        self._n_active += 1
         self._make_ready(t)
         self._maybe_yield()
         return t
@@ -517,7 +577,8 @@ class Kernel:
             for mtx in list(task.held):
                 mtx._holder_deleted(task)
         task.state = DELETED
-        self._n_alive -= 1
+        if not task.extra.get("system"):
+            self._n_alive -= 1
         if self._mon:
             for hook in self._h.task_delete:
                 hook(self.now_ns, task)
@@ -578,6 +639,24 @@ class Kernel:
                 hook(self.now_ns, task, SUSPENDED, "suspended", None)
         if task is me:
             self._switch_out()
+
+    def abort_delay(self, task: Task) -> bool:
+        """xTaskAbortDelay: end ``task``'s wait as a timeout ends it (its call returns failure);
+        False if it is not blocked (or already woken and pending-ready)."""
+        if task is None:
+            self._misuse("xTaskAbortDelay: NULL task handle")
+        if task.state != BLOCKED or task.wait_reason == "pending_ready":
+            return False
+        obj = task.wait_obj
+        if obj is not None:
+            if hasattr(obj, "_unwait"):
+                obj._unwait(task)
+            if hasattr(obj, "_after_timeout"):
+                task.wait_obj = None
+                obj._after_timeout(task)  # a mutex taker's inheritance is undone as on timeout
+        self.wake(task, ABORTED, None)
+        self._maybe_yield()
+        return True
 
     def resume_task(self, task: Task) -> bool:
         """vTaskResume / xTaskResumeFromISR: returns True if it should preempt."""
@@ -1098,6 +1177,20 @@ class Kernel:
         self._make_ready(t, t.last_core)
 
     def _timeout(self, t: Task, gen: int) -> None:
+        """A wait's timeout event. The tick readies every task whose wait ends on it before
+        any of them runs (xTaskIncrementTick walks the delayed list in its order), so the
+        timeouts due at this instant are processed together, in the order they were set."""
+        self._timeout_one(t, gen)
+        heap = self._heap
+        now = self.now_ns
+        while heap:
+            ev = heap[0]
+            if ev[0] != now or getattr(ev[2], "__func__", None) is not _TIMEOUT_FN:
+                return
+            heapq.heappop(heap)
+            self._timeout_one(*ev[3])
+
+    def _timeout_one(self, t: Task, gen: int) -> None:
         if t.wake_gen != gen or t.state != BLOCKED:
             return
         c0 = self.cores[0]
@@ -1152,6 +1245,7 @@ class Kernel:
                 return
             if self.cores[aff].sched_suspended:
                 self.cores[aff].pended_ready.append((t, t.wake_gen, obj))
+                t.wait_reason = "pending_ready"
                 return
         else:
             c0, c1 = self.cores
@@ -1160,6 +1254,7 @@ class Kernel:
                     self.cores[self._cur.core] if self._cur is not None
                     and self._cur.core is not None else c0)
                 w.pended_ready.append((t, t.wake_gen, obj))
+                t.wait_reason = "pending_ready"
                 return
         self._make_ready(t, None, obj)
 
@@ -1362,7 +1457,7 @@ class Kernel:
         if core.pended_wakes:
             pend, core.pended_wakes = core.pended_wakes, []
             for t in pend:
-                self._timeout(t, t.wake_gen)
+                self._timeout_one(t, t.wake_gen)
         if core.pended_isrs:
             pend2, core.pended_isrs = core.pended_isrs, []
             for args in pend2:
@@ -1716,6 +1811,8 @@ class Kernel:
         self._main_started = True
         t = self.create_task(self._app_main_wrapper, "main", 3584, None, 1, 0, site="esp-idf")
         t.extra["main"] = True
+        from emu.timers import TimerService  # vTaskStartScheduler: xTimerCreateTimerTask
+        TimerService.get(self)
 
     def _app_main_wrapper(self, _arg: Any) -> None:
         self._app_main()
@@ -1813,7 +1910,7 @@ class Kernel:
     def _report_deadlock(self) -> None:
         waits = []
         for t in self.tasks:
-            if t.is_idle or t.state == DELETED:
+            if t.is_idle or t.state == DELETED or t.extra.get("system"):
                 continue
             if t.state == SUSPENDED:
                 waits.append(f"'{t.name}' is suspended")
@@ -1824,4 +1921,8 @@ class Kernel:
                 waits.append(f"'{t.name}' waits forever ({t.wait_reason}) on {what}")
         self.report("deadlock", "every task is blocked for ever: " + "; ".join(waits),
                     severity="failure", task=None, core=None,
-                    tasks=[t.name for t in self.tasks if not t.is_idle and t.state != DELETED])
+                    tasks=[t.name for t in self.tasks if not t.is_idle and t.state != DELETED
+                           and not t.extra.get("system")])
+
+
+_TIMEOUT_FN = Kernel._timeout

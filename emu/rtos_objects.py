@@ -9,7 +9,7 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-from emu.kernel import Kernel, Task, caller_site, portMAX_DELAY
+from emu.kernel import ABORTED, Kernel, Task, caller_site, portMAX_DELAY
 
 _IMMUTABLE = (int, float, bool, str, bytes, type(None), tuple, frozenset)
 
@@ -61,6 +61,8 @@ class KObject:
         self.name = name or f"{self.kind}@{site}"
         self.deleted = False
         self.lock_class: str | None = None  # lockdep's class name (lockdep_set_class)
+        self.static = False  # created with a ...CreateStatic variant
+        self.qset: Any = None  # the queue set it is a member of (pxQueueSetContainer)
 
     def describe(self) -> str:
         return f"{self.kind} '{self.name}'"
@@ -145,8 +147,9 @@ class Semaphore(KObject):
             if self.is_mutex and self.holder is not None and self.holder.prio < me.prio:
                 k._set_prio(self.holder, me.prio)  # priority inheritance, holder only
             self.takers.add(me)
-            k.block("take", self, left, True)
-            if not forever:
+            if k.block("take", self, left, True) is ABORTED:
+                left = 0  # xTaskAbortDelay: the timeout check says timed out
+            elif not forever:
                 left = max(0, deadline - k.tick_now())
 
     def _acquire(self, me: Task | None) -> None:
@@ -165,10 +168,13 @@ class Semaphore(KObject):
             k.sched_point()
         if self.deleted:
             self._alive("xSemaphoreGive")
-        if self.is_mutex:
-            if k._isr_core is not None:
-                k._misuse(f"xSemaphoreGive on {self.describe()} from an ISR (mutexes are not "
-                          f"ISR-safe)")
+        me = None
+        if self.is_mutex and k._isr_core is not None:
+            if self.holder is not None:  # xQueueGiveFromISR's only mutex check
+                k._misuse(f"xSemaphoreGiveFromISR on {self.describe()} held by task "
+                          f"'{self.holder.name}' (configASSERT: a mutex given from an ISR must "
+                          f"have no holder)")
+        elif self.is_mutex:
             me = k._cur  # k.actor outside an ISR
             if recursive != self._is_recursive:
                 k._misuse(f"{'xSemaphoreGiveRecursive' if recursive else 'xSemaphoreGive'} "
@@ -196,14 +202,43 @@ class Semaphore(KObject):
             self.k._api_event("give", self, True, self.count, sync=True)
         else:
             self.count += 1
-        takers = self.takers.tasks
-        if takers:
-            k.wake(takers.pop(0), True, self)  # it retries the take when it runs, as in FreeRTOS
+        if self.qset is not None:
+            self.qset._member_ready(self)  # a set member wakes the set's reader, not takers
+        else:
+            takers = self.takers.tasks
+            if takers:
+                k.wake(takers.pop(0), True, self)  # it retries the take when it runs
         if not from_isr:
             me = k._cur
             if me is not None and me.core is not None and k.cores[me.core].yield_pending:
                 k._maybe_yield()  # (it returns at once unless a yield is pending)
         return True
+
+    def messages_waiting(self) -> int:
+        """uxQueueMessagesWaiting: a semaphore's count is its queue's message count."""
+        return self.count
+
+    def spaces_available(self) -> int:
+        return self.max_count - self.count
+
+    def reset(self) -> None:
+        """xQueueReset on a semaphore: the count (uxMessagesWaiting) becomes 0. For a mutex the
+        reset also writes the queue pointers the mutex's fields share (pcTail is xMutexHolder,
+        pcReadFrom uxRecursiveCallCount), both to NULL/0: nobody holds it, yet it is taken;
+        the task that held it keeps any priority it inherited. Takers stay blocked."""
+        k = self.k
+        self.count = 0
+        h = self.holder
+        if self.is_mutex and h is not None:
+            k.report("misuse", f"xQueueReset on {self.describe()} held by task '{h.name}': the "
+                     f"reset clears the holder (FreeRTOS's shared queue fields) and leaves it "
+                     f"taken by nobody", severity="warning", hazard="reset_held_mutex")
+            if self in h.held:
+                h.held.remove(self)
+        self.holder = None
+        self.recursion = 0
+        if k._mon:
+            k._api_event("reset", self, True, 0)
 
     def _unheld_give(self, me: Task | None, recursive: bool) -> bool:
         """A give by a task that is not the holder, as FreeRTOS treats it: True to go on as a
@@ -225,14 +260,31 @@ class Semaphore(KObject):
         return True
 
     def delete(self) -> None:
+        """vSemaphoreDelete is vQueueDelete: no holder or waiter check on the chip. A holder
+        that was deleted is fine; a live holder or waiters are use-after-free hazards (findings;
+        the waiters stay blocked, a later give by the holder panics as a use of a deleted
+        object)."""
         if self.deleted:
             self._alive("vSemaphoreDelete")
-        if self.takers:
-            self.k._misuse(f"vSemaphoreDelete on {self.describe()} with tasks waiting on it")
-        if self.is_mutex and self.holder is not None:
-            self.k._misuse(f"vSemaphoreDelete on {self.describe()} held by task "
-                           f"'{self.holder.name}'")
+        _report_waiters(self, "vSemaphoreDelete", self.takers)
+        h = self.holder
+        if self.is_mutex and h is not None and h.state != "deleted":
+            self.k.report("misuse", f"vSemaphoreDelete on {self.describe()} held by live task "
+                          f"'{h.name}': its later xSemaphoreGive uses freed memory (undefined "
+                          f"behaviour on the chip)", severity="error",
+                          hazard="delete_held_mutex", sites=(self.site,))
         self.deleted = True
+
+
+def _report_waiters(obj: KObject, what: str, *lists: WaitList) -> None:
+    """A finding for deleting ``obj`` while tasks wait on it (they stay linked to freed memory:
+    undefined behaviour on the chip; here they stay blocked until their timeout)."""
+    names = [t.name for wl in lists for t in wl.tasks]
+    if names:
+        obj.k.report("misuse", f"{what} on {obj.describe()} with tasks waiting on it "
+                     f"({', '.join(names)}): they stay blocked on freed memory (undefined "
+                     f"behaviour on the chip)", severity="error", hazard="delete_with_waiters",
+                     tasks=names, sites=(obj.site,))
 
 
 def remaining(k: Kernel, ticks: int, deadline: int | None) -> int:
@@ -298,7 +350,8 @@ class Queue(KObject):
                 deadline = k.tick_now() + ticks
             me = k._check_may_block("xQueueSend")
             self.senders.add(me)
-            k.block("send", self, left)
+            if k.block("send", self, left) is ABORTED:
+                ticks, deadline = 0, k.tick_now()
         self._put(item, front)
         if not from_isr:
             k._maybe_yield()
@@ -311,6 +364,9 @@ class Queue(KObject):
             self.items.append(item)
         if self.k._mon:
             self.k._api_event("send", self, True, len(self.items), sync=True)
+        if self.qset is not None:
+            self.qset._member_ready(self)  # a set member wakes the set's reader, not receivers
+            return
         w = self.receivers.pop()
         if w is not None:
             self.k.wake(w, True, self)
@@ -330,10 +386,45 @@ class Queue(KObject):
         if lost:
             if self.k._mon:
                 self.k._api_event("overwrite", self, True, lost)
+            if self.qset is not None:  # the count did not change: the set is not notified
+                self.items.append(item)
+                if not from_isr:
+                    k._maybe_yield()
+                return True
         self._put(item, False)
         if not from_isr:
             k._maybe_yield()
         return True
+
+    def peek_from_isr(self) -> tuple[bool, Any]:
+        """xQueuePeekFromISR: the front item, left in the queue; wakes nobody."""
+        k = self.k
+        if self.deleted:
+            self._alive("xQueuePeekFromISR")
+        if not self.items:
+            if k._mon:
+                k._api_event("peek", self, False, 0)
+            return False, None
+        if k._mon:
+            k._api_event("peek", self, True, len(self.items), sync=False)
+        return True, copy_item(self.items[0], 0, "xQueuePeekFromISR", k)
+
+    def messages_waiting(self) -> int:
+        return len(self.items)
+
+    def spaces_available(self) -> int:
+        return self.length - len(self.items)
+
+    def reset(self) -> None:
+        """xQueueGenericReset: empty; one waiting sender is unblocked (it can now write),
+        receivers stay blocked; the caller yields at the end if that sender outranks it."""
+        k = self.k
+        self.items.clear()
+        if k._mon:
+            k._api_event("reset", self, True, 0)
+        w = self.senders.pop()
+        if w is not None:
+            k.wake(w, True, self)
 
     def receive(self, ticks: int, peek: bool = False, from_isr: bool = False) -> tuple[bool, Any]:
         k = self.k
@@ -352,7 +443,8 @@ class Queue(KObject):
                 deadline = k.tick_now() + ticks
             me = k._check_may_block("xQueueReceive")
             self.receivers.add(me)
-            k.block("receive", self, left)
+            if k.block("receive", self, left) is ABORTED:
+                ticks, deadline = 0, k.tick_now()
         if peek:
             item = self.items[0]
             if self.k._mon:
@@ -376,8 +468,7 @@ class Queue(KObject):
     def delete(self) -> None:
         if self.deleted:
             self._alive("vQueueDelete")
-        if self.receivers or self.senders:
-            self.k._misuse(f"vQueueDelete on {self.describe()} with tasks waiting on it")
+        _report_waiters(self, "vQueueDelete", self.receivers, self.senders)
         self.deleted = True
 
 
@@ -506,13 +597,19 @@ class EventGroup(KObject):
         return self.bits
 
     def delete(self) -> None:
+        """vEventGroupDelete: with the scheduler suspended, unblock every waiter (in the order
+        they waited; they return 0), then xTaskResumeAll, which switches to a woken task of
+        higher priority before the memory is freed and the call returns."""
         if self.deleted:
             self._alive("vEventGroupDelete")
-        for t, *_ in self.waiters:
-            self.k.wake(t, ("bits", 0), self)  # FreeRTOS unblocks waiters with 0
-        self.waiters = []
+        k = self.k
+        k.sched_point()
+        k.suspend_all()
+        waiters, self.waiters = self.waiters, []
+        for t, *_ in waiters:
+            k.wake(t, ("bits", 0), self)  # eventUNBLOCKED_DUE_TO_BIT_SET with no bits
+        k.resume_all()
         self.deleted = True
-        self.k._maybe_yield()  # xTaskResumeAll: a woken higher-priority task runs first
 
 
 class PortMux:

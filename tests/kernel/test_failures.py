@@ -19,10 +19,12 @@ from emu.freertos import (
     xSemaphoreCreateBinary,
     xSemaphoreCreateMutex,
     xSemaphoreCreateRecursiveMutex,
+    xSemaphoreGetMutexHolder,
     xSemaphoreGive,
     xSemaphoreGiveFromISR,
     xSemaphoreGiveRecursive,
     xSemaphoreTake,
+    xSemaphoreTakeFromISR,
     xSemaphoreTakeRecursive,
     xTaskCreatePinnedToCore,
 )
@@ -159,15 +161,41 @@ def test_giving_a_mutex_another_task_holds_panics():
 
 
 def test_mutex_from_isr():
+    """FreeRTOS: an ISR take leaves no holder; xQueueGiveFromISR asserts only that a mutex has
+    no holder: the first give returns pdTRUE, the second pdFALSE (full), then a task takes it."""
+    k = Kernel()
+    out = []
+
+    def app_main():
+        m = xSemaphoreCreateMutex()
+
+        def isr():
+            out.append(("take", xSemaphoreTakeFromISR(m), xSemaphoreGetMutexHolder(m)))
+            out.append(("give", xSemaphoreGiveFromISR(m)))
+            out.append(("give", xSemaphoreGiveFromISR(m)))
+        current_kernel().raise_interrupt(0, isr)
+        vTaskDelay(1)
+        out.append(("task take", xSemaphoreTake(m, 0), xSemaphoreGetMutexHolder(m).name))
+        vTaskDelete(None)
+    k.run(app_main, until_ms=10)
+    assert not k.findings
+    assert out == [("take", pdTRUE, None), ("give", pdTRUE), ("give", pdFALSE),
+                   ("task take", pdTRUE, "main")]
+
+
+def test_mutex_given_from_isr_while_a_task_holds_it_panics():
+    """xQueueGiveFromISR: configASSERT(!(mutex && xMutexHolder != NULL))."""
     k = Kernel()
 
     def app_main():
         m = xSemaphoreCreateMutex()
+        xSemaphoreTake(m, 0)
         current_kernel().raise_interrupt(0, lambda: xSemaphoreGiveFromISR(m))
         vTaskDelay(1)
         vTaskDelete(None)
     k.run(app_main, until_ms=10)
-    assert "mutexes are not ISR-safe" in only_failure(k).message
+    f = only_failure(k)
+    assert f.kind == "misuse" and "held by task 'main'" in f.message
 
 
 def test_use_of_deleted_semaphore():

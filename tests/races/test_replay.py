@@ -12,8 +12,9 @@ import pytest
 from hypothesis import given
 
 from emu.explore import REPLAY_VERSION, Replay, explore
+from emu.freertos import vTaskDelete
 from emu.testing import ScheduleFailure, race_settings, run_schedule, schedules
-from tests.races.zoo import ZOO, Bug, Way, queue_overwrite
+from tests.races.zoo import ZOO, Bug, Way
 from tests.races.zoo import lost_update as lu
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -64,10 +65,14 @@ def test_replay_round_trips_and_is_versioned(tmp_path: object) -> None:
         Replay.load(path)
 
 
+def _ends_at_once() -> None:
+    vTaskDelete(None)
+
+
 def test_replay_detects_divergence() -> None:
     res = explore(lu.buggy, runs=300, until_ms=lu.UNTIL_MS, check=lu.check, detectors=None)
     assert res.replay is not None
-    run = res.replay.run(queue_overwrite.buggy)  # a shorter program: the hold is never reached
+    run = res.replay.run(_ends_at_once)  # a program without choice points: no hold is reached
     assert run.divergence is not None and "reached 0 of the 1" in run.divergence
     assert not run.reproduced
 
