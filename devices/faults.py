@@ -12,7 +12,8 @@ Triggers, combinable with the window:
 
 Kinds (`FaultKind`): address NACK, data NACK at `byte_index`, timeout (the device stretches SCL
 for `stretch_ns`, None = for ever, so the controller gives up at the Wire timeout), SDA held low
-until `clocks` SCL clocks are bit-banged on the pins, corrupted read bytes (`xor_mask` on
+until `clocks` SCL clocks are bit-banged on the pins (or, with `duration_ns`, until that time
+is over), corrupted read bytes (`xor_mask` on
 `byte_index`, random when None), and device power loss for `duration_ns` (NACK while off,
 power-on state after).
 """

@@ -126,12 +126,14 @@ class _BitTimes(dict[int, int]):
 
 
 class _Stuck:
-    __slots__ = ("addr", "clocks_left", "since_ns")
+    __slots__ = ("addr", "clocks_left", "since_ns", "until_ns")
 
-    def __init__(self, addr: int | None, clocks: int, since_ns: int) -> None:
+    def __init__(self, addr: int | None, clocks: int, since_ns: int,
+                 duration_ns: int | None = None) -> None:
         self.addr = addr
         self.clocks_left = clocks
         self.since_ns = since_ns
+        self.until_ns = None if duration_ns is None else since_ns + duration_ns
 
 
 class I2CBus:
@@ -244,13 +246,15 @@ class I2CBus:
         if ns.freq_hz != self.freq_hz:
             ns = self._bit_ns = _BitTimes(self.freq_hz)
         fired = self._fire(addr, wdata, rlen, start) if self.faults else None
+        if self._stuck is not None:
+            self._release_if_over(start)
         if fired is not None or self._stuck is not None:
             fired = fired or {}
             # ---- a device holds SDA low: START cannot be generated (arbitration lost -> timeout)
             if self._stuck is not None or F.SDA_STUCK in fired:
                 if self._stuck is None:
                     f = fired[F.SDA_STUCK]
-                    self._stuck = _Stuck(addr, f.clocks, start)
+                    self._stuck = _Stuck(addr, f.clocks, start, f.duration_ns)
                     self._event("i2c_sda_stuck", addr=addr, clocks=f.clocks)
                 dur = ns[10]
                 self._finish_segment(addr, "w" if wdata is not None else "r", b"", start, dur,
@@ -464,7 +468,7 @@ class I2CBus:
         f.fired_at_ns.append(t)
         if f.kind == F.SDA_STUCK:
             if self._stuck is None:
-                self._stuck = _Stuck(f.addr, f.clocks, t)
+                self._stuck = _Stuck(f.addr, f.clocks, t, f.duration_ns)
                 self._event("i2c_sda_stuck", addr=f.addr, clocks=f.clocks)
         else:
             dur = f.duration_ns
@@ -516,6 +520,8 @@ class I2CBus:
         k = self.kernel
         if self._timed and k is not None:
             self._activate(k.now_ns)
+        if self._stuck is not None and k is not None:
+            self._release_if_over(k.now_ns)
         return 0 if self._stuck is not None else None
 
     def _on_scl(self, pin: int, level: int, t_ns: int) -> None:
@@ -528,6 +534,12 @@ class I2CBus:
         st.clocks_left -= 1
         if st.clocks_left <= 0:
             self._release(t_ns)
+
+    def _release_if_over(self, t_ns: int) -> None:
+        """A stuck SDA with a duration lets go by itself once that time is over."""
+        st = self._stuck
+        if st is not None and st.until_ns is not None and t_ns >= st.until_ns:
+            self._release(st.until_ns)
 
     def _release(self, t_ns: int) -> None:
         if self._stuck is not None:

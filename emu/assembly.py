@@ -112,7 +112,9 @@ def make_fault(spec: Any) -> F.Fault:
         if addr is None:
             raise ValueError("a power_loss fault needs a device, not 'bus'")
         return F.Fault(F.POWER_LOSS, addr=addr, duration_ns=dur, **kw)
-    if dur is not None and spec.kind != F.SDA_STUCK:
+    if spec.kind == F.SDA_STUCK:  # duration_ms: how long the device holds SDA low
+        return F.Fault(F.SDA_STUCK, addr=addr, duration_ns=dur, **kw)
+    if dur is not None:
         kw["until_ns"] = spec.t_ns + dur
     return F.Fault(spec.kind, addr=addr, **kw)
 
@@ -158,12 +160,14 @@ def build_robot(scenario: Scenario | None = None, *, seed: int | None = None,
     for dev in (bmi, tof, pca):
         bus.attach_device(dev)
     bus.attach(k)
+    armed = []  # the scenario's faults as armed, in order (the run summary reports them)
     for i, spec in enumerate(scenario.faults):
         try:
-            bus.add_fault(make_fault(spec))
+            armed.append(bus.add_fault(make_fault(spec)))
         except ValueError as e:
             raise ValueError(f"faults[{i}] ({spec.device} {spec.kind} at {spec.t_ms} ms): "
                              f"{e}") from e
+    k.hw["faults"] = armed
     net = NetEndpoint(k)
     net.auto_connect.append(HOST_CLIENT)
     k.hw.update({"i2c0": bus, "world": world, "net": net, "camera": OV2640(world)})

@@ -96,6 +96,9 @@ def run_robot(args: argparse.Namespace, out: TextIO | None = None) -> int:
         if not args.quiet:
             sys.stderr.write("\n")
         print_summary(robot, summary, duration, wall, out)
+        from emu.fault_report import fault_lines
+        for line in fault_lines(robot, track.samples):
+            print(("\n" if line.startswith("Faults") else "") + line, file=out)
         print_figures(robot, summary, track, duration, wall, out,
                       getattr(args, "summary_json", None), getattr(args, "plot", None))
         if recorder is not None:
