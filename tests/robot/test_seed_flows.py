@@ -220,3 +220,33 @@ def test_calibration_end_to_end_writes_kinematics_cfg():
         assert any(line.startswith("[Calib] DONE  k_fwd=") for line in r.kernel.log)
     finally:
         r.close()
+
+
+def test_race_detectors_see_the_new_shared_state():
+    """The camera's volatile flag handshake (H7) is a data race the detector reports (and stops
+    the run on). With the known races accepted (H15 callbacks, H7 camera flags, the chime stop
+    flag, H1 detector pointer, H12 BMI270 offset written by PoseService's correctYawRad, H5
+    command vector), the tag samples behind the two tagMux_ spinlocks race with nothing."""
+    from emu.detectors import default_detectors
+    from emu.detectors.base import Accept
+    sc = replace(default_scenario(), duration_ms=5500)
+    web = Accept("race", site="services/net/web_ws.py:*")
+    r = build_robot(sc, fixes=FirmwareFixes(h2=True), monitors=[default_detectors(accept=[web])])
+    try:
+        r.run(until_ms=5500)
+        races = [f.message for f in r.kernel.findings if f.kind == "race"]
+        assert any("'CameraService.sleepRequested_'" in m for m in races)
+    finally:
+        r.close()
+    known = [web] + [Accept("race", site=f"services/{f}:*") for f in (
+        "camera_service.py", "main.py", "apriltag_service.py", "drivers/bmi270_driver.py",
+        "motion_service.py")]
+    r = build_robot(sc, fixes=FirmwareFixes(h2=True),
+                    monitors=[default_detectors(accept=known)])
+    try:
+        r.run(until_ms=5500)
+        assert r.kernel.now_ns == 5500 * 1_000_000
+        assert not [f for f in r.kernel.findings if f.kind == "race"]
+        assert r.app.firmware.pose_svc.stats.pos_updates > 0  # tags did cross the spinlock
+    finally:
+        r.close()
