@@ -659,10 +659,20 @@ class Kernel:
         return True
 
     def resume_task(self, task: Task) -> bool:
-        """vTaskResume / xTaskResumeFromISR: returns True if it should preempt."""
+        """vTaskResume / xTaskResumeFromISR: returns True if it should preempt. From an ISR on
+        a core whose scheduler is suspended the task goes to that core's pending-ready list."""
         if task.state != SUSPENDED:
             return False
         self._n_active += 1
+        isr = self._isr_core
+        if isr is not None and isr.sched_suspended:
+            task.state = BLOCKED
+            task.wait_obj = None
+            task.wait_reason = "pending_ready"
+            task.forever = False
+            task.wake_gen += 1
+            isr.pended_ready.append((task, task.wake_gen, None))
+            return False
         self._make_ready(task)
         self._maybe_yield()
         return True

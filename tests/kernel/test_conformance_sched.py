@@ -19,11 +19,13 @@ from emu.freertos import (
     vTaskDelete,
     vTaskNotifyGiveFromISR,
     vTaskPrioritySet,
+    vTaskSuspend,
     vTaskSuspendAll,
     xPortGetCoreID,
     xTaskCreate,
     xTaskCreatePinnedToCore,
     xTaskResumeAll,
+    xTaskResumeFromISR,
 )
 from emu.kernel import current_kernel
 
@@ -270,3 +272,36 @@ def test_unpinned_task_woken_while_only_the_wakers_core_is_suspended() -> None:
     k = run(app_main, until_ms=20)
     assert not k.findings
     assert log == [("suspended", eReady), ("waiter", 1_000_000, 1)]
+
+
+def test_resume_from_isr_under_a_suspended_scheduler_pends_the_task() -> None:
+    """xTaskResumeFromISR while the ISR's core has its scheduler suspended: the task waits on
+    the pending-ready list (eBlocked, pdFALSE) and runs when xTaskResumeAll readies it."""
+    log: list[tuple] = []
+
+    def app_main() -> None:
+        handles: list = [None]
+
+        def sleeper(_: object) -> None:
+            vTaskSuspend(None)
+            log.append(("sleeper runs", now()))
+            vTaskDelete(None)
+
+        def main_body(_: object) -> None:
+            xTaskCreatePinnedToCore(sleeper, "sleeper", 2048, None, 6, handles, 0)
+            s = handles[0]
+            vTaskSuspendAll()
+            current_kernel().raise_interrupt(
+                0, lambda: log.append(("isr resume", xTaskResumeFromISR(s))))
+            cpu_us(100)
+            log.append(("suspended", eTaskGetState(s)))
+            log.append(("resumed", xTaskResumeAll(), now()))
+            vTaskDelete(None)
+
+        xTaskCreatePinnedToCore(main_body, "m", 2048, None, 3, None, 0)
+        vTaskDelete(None)
+
+    k = run(app_main, until_ms=5)
+    assert not k.findings
+    assert log == [("isr resume", 0), ("suspended", eBlocked), ("sleeper runs", 100_000),
+                   ("resumed", 1, 100_000)]
