@@ -30,6 +30,7 @@ from emu.robot_explore import (  # noqa: E402
 from emu.snapshot import fork_available  # noqa: E402
 
 AFTER_MS = 4000.0
+PROFILE: list[str | None] = [None]  # the firmware profile (--profile; None: the default)
 
 
 def rate(window_ms: float, detectors: bool, jobs: int, snapshot: str, runs: int
@@ -38,7 +39,7 @@ def rate(window_ms: float, detectors: bool, jobs: int, snapshot: str, runs: int
     of one exploration; every schedule runs to the window's end. Steady: after the nominal
     window (the workers booted). CPU: this process and its waited-for children (workers and
     their forked children), so the figure holds on a machine others load too."""
-    t = RobotTarget(after_ms=AFTER_MS, window_ms=window_ms)
+    t = RobotTarget(after_ms=AFTER_MS, window_ms=window_ms, profile=PROFILE[0])
     dets = robot_detectors(stop="never") if detectors else None
     c0 = os.times()
     res = explore_robot(t, runs=runs, detectors=dets, fail_on="failure", jobs=jobs,
@@ -52,7 +53,8 @@ def rate(window_ms: float, detectors: bool, jobs: int, snapshot: str, runs: int
 def boot_s() -> float:
     """Wall seconds of one nominal boot to the window (the cost fork pays once per worker)."""
     t0 = time.perf_counter()
-    b = Booted(WindowSpec(RobotTarget(after_ms=AFTER_MS, window_ms=100.0), None))
+    b = Booted(WindowSpec(RobotTarget(after_ms=AFTER_MS, window_ms=100.0, profile=PROFILE[0]),
+                          None))
     dt = time.perf_counter() - t0
     b.close()
     return dt
@@ -63,13 +65,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=40, help="schedules per fork figure")
     ap.add_argument("--scratch-runs", type=int, default=6, help="schedules per scratch figure")
     ap.add_argument("--windows", default="100,500", help="window lengths in ms")
+    ap.add_argument("--profile", default=None, help="firmware profile (default: the default)")
     args = ap.parse_args(argv)
+    PROFILE[0] = args.profile
     if not fork_available():
         print("this platform does not fork: only from-scratch figures are meaningful")
         return 0
     boot_s()  # warm up: imports and first-use caches
     b = boot_s()
-    print(f"robot exploration, default scenario, boot to {AFTER_MS:.0f} ms: one boot "
+    from services.profiles import profile_of
+    print(f"robot exploration, default scenario, profile {profile_of(args.profile).name}, "
+          f"boot to {AFTER_MS:.0f} ms: one boot "
           f"{b:.2f} s wall; PCT depth 2; fork runs {args.runs}, scratch runs "
           f"{args.scratch_runs} per worker")
     print("  wall figures depend on the machine's load; per CPU second they do not")
