@@ -321,7 +321,13 @@ def vTaskDelay(xTicksToDelay: int) -> None:
     if xTicksToDelay <= 0:
         taskYIELD()
         return
-    k.block("delay", None, int(xTicksToDelay))
+    ticks = int(xTicksToDelay)
+    if ticks >= portMAX_DELAY:
+        # vTaskDelay(portMAX_DELAY) is a finite delay of 0xFFFFFFFF ticks (only waits on
+        # objects block for ever), but k.block reads portMAX_DELAY as "for ever": two parts
+        k.block("delay", None, portMAX_DELAY - 1)
+        ticks -= portMAX_DELAY - 1
+    k.block("delay", None, ticks)
 
 
 def xTaskDelayUntil(pxPreviousWakeTime: Any, xTimeIncrement: int) -> int:
