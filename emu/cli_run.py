@@ -8,7 +8,7 @@ import sys
 import time
 
 from emu.cli import CliError
-from emu.cli_args import finite_ms, trace_path
+from emu.cli_args import finite_ms, output_path, trace_path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,9 +29,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="write a trace of the run, in the format its extension names: "
                    ".pftrace/.perfetto-trace/.pb Perfetto, .json Chrome, .vcd, .bbtrace native")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--summary-json", metavar="PATH", help="also write the whole summary as JSON")
-    p.add_argument("--plot", metavar="PNG", help="draw the true and estimated trajectories, the "
-                   "tag sightings and the final occupancy map into one PNG")
+    p.add_argument("--summary-json", metavar="PATH", type=output_path,
+                   help="also write the whole summary as JSON")
+    p.add_argument("--plot", metavar="PNG", type=output_path,
+                   help="draw the true and estimated trajectories, the tag sightings and the "
+                   "final occupancy map into one PNG")
     p.set_defaults(func=run_command)
 
 

@@ -19,6 +19,8 @@ BAD = [
     (["run", "--duration-ms", "1e300"], "--duration-ms", "one hour"),
     (["run", "--trace", "out.txt"], "--trace", ".pftrace"),
     (["run", "--trace", "/missing/dir/x.pftrace"], "--trace", "does not exist"),
+    (["run", "--summary-json", "/missing/dir/s.json"], "--summary-json", "does not exist"),
+    (["run", "--plot", "/missing/dir/p.png"], "--plot", "does not exist"),
     (["trace", "emu.trace.demo:app_main", "--until-ms", "nan"], "--until-ms", "finite"),
     (["trace", "emu.trace.demo:app_main", "--load-bin-ms=-inf"], "--load-bin-ms", "finite"),
     (["explore", "prog.py", "--until-ms", "nan"], "--until-ms", "finite"),
