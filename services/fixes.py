@@ -80,9 +80,9 @@ FIXES: dict[str, FixInfo] = {
         "other packets of those lengths unpadded (a 5-byte snapshot is 20 bytes, a 3-cell map "
         "delta or a 1x11 map 44), which such a client misreads as a pose or a LiDAR scan "
         "(found by the port; not in firmware-locking.md)",
-        "the snapshot and map send helpers append one zero byte to a packet of 20, 44 or 76 "
-        "bytes (clients accept the longer body)",
-        "services/net/ws_packets.py (pad_if_ambiguous)"),
+        "WebWS.send_binary appends one zero byte to any frame of 20, 44 or 76 bytes but the "
+        "pose (clients accept the longer body)",
+        "services/net/web_ws.py, services/net/ws_packets.py (pad_if_ambiguous)"),
     "h1": FixInfo(
         "H1",
         "a same-mode CameraService::setConsumer swaps the consumer pointer and runs the old "

@@ -39,7 +39,13 @@ from services.net.ws_codec import (
     decode_incoming,
     encode_pose,
 )
-from services.net.ws_packets import MapDeltaPacket, MapFullPacket, MapHeader, SnapshotPacket
+from services.net.ws_packets import (
+    MapDeltaPacket,
+    MapFullPacket,
+    MapHeader,
+    SnapshotPacket,
+    pad_if_ambiguous,
+)
 from services.util.c_printf import serial_printf
 
 SEND_LOCK_MS = 20
@@ -85,7 +91,7 @@ class WebWS:
     on_disconnect_ = shared_field(None, name="WebWS.onDisconnect_")
 
     def __init__(self, pad_ambiguous: bool = False) -> None:
-        self.pad_ambiguous = pad_ambiguous  # fix h24: pad 20/44/76-byte snapshot/map packets
+        self.pad_ambiguous = pad_ambiguous  # fix h24: pad every 20/44/76-byte frame but the pose
         self.send_mtx_: Any = None
         self.started = False
         self.last_cleanup_ms_: Shared[int] = Shared("WebWS.poll.lastCleanupMs", 0)  # static
@@ -201,7 +207,13 @@ class WebWS:
 
     # ---- sends ----------------------------------------------------------------------------
     def send_binary(self, frame: bytes) -> bool:
-        """binaryAll under sendMtx_ (20 ms); dropped on a timeout or with no client."""
+        """binaryAll under sendMtx_ (20 ms); dropped on a timeout or with no client. With fix
+        h24 a frame of 20, 44 or 76 bytes gets one padding byte (the pose is sent unpadded)."""
+        if self.pad_ambiguous:
+            frame = pad_if_ambiguous(frame)
+        return self._send_binary(frame)
+
+    def _send_binary(self, frame: bytes) -> bool:
         net = robot_net()
         if not self.started or net.client_count() == 0:
             return False
@@ -226,18 +238,18 @@ class WebWS:
 
     def send_pose(self, seq: int, t_ms: int, x_mm: float, y_mm: float, yaw_rad: float) -> bool:
         """The 20-byte pose (yaw in degrees, rad2deg of the PoseBus yaw)."""
-        return self.send_binary(encode_pose(seq, t_ms, x_mm, y_mm, yaw_rad))
+        return self._send_binary(encode_pose(seq, t_ms, x_mm, y_mm, yaw_rad))
 
     def send_snapshot(self, seq: int, t_ms: int, tag_id: int, jpeg: bytes) -> bool:
         """sendSnapshot: nothing for an empty JPEG; a 20/44/76-byte one unpadded (H24)."""
-        data = SnapshotPacket(seq, t_ms, tag_id, jpeg).pack(self.pad_ambiguous)
+        data = SnapshotPacket(seq, t_ms, tag_id, jpeg).pack()
         return data is not None and self.send_binary(data)
 
     def send_map_full(self, header: MapHeader, cells: bytes) -> bool:
         """sendOccupancyMapFull: 33 + nx*ny bytes (H24: a 1x11 map is 44)."""
-        return self.send_binary(MapFullPacket(header, cells).pack(self.pad_ambiguous))
+        return self.send_binary(MapFullPacket(header, cells).pack())
 
     def send_map_delta(self, header: MapHeader, changes: tuple[tuple[int, int, int], ...]) -> bool:
         """sendOccupancyMapDelta: nothing without changes (H24: 3 changes make 44 bytes)."""
-        data = MapDeltaPacket(header, changes).pack(self.pad_ambiguous)
+        data = MapDeltaPacket(header, changes).pack()
         return data is not None and self.send_binary(data)
