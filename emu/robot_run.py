@@ -151,6 +151,7 @@ def print_summary(robot: Any, summary: RunSummary, duration_ms: float, wall: flo
       f"{k.now_ns / 1e6:.0f} ms virtual in {wall:.2f} s wall ({rtf:.1f}x real time)")
     fixes = [f.name for f in dataclasses.fields(robot.fixes) if getattr(robot.fixes, f.name)]
     p(f"firmware: {'faithful (no fix options)' if not fixes else 'fixes ' + ', '.join(fixes)}")
+    p(f"event hash: {robot.event_hash()} (events, their times and the final world state)")
     from services.profiles import PROFILES
     p(f"profile: {robot.profile} ({PROFILES[robot.profile].doc})")
     p("\nBoot log (highlights):")
@@ -174,6 +175,8 @@ def print_summary(robot: Any, summary: RunSummary, duration_ms: float, wall: flo
           f"{r['period_p99_ms']:7.2f} {r['period_max_ms']:7.2f} {r['overruns']:6d} "
           f"{r['cpu_pct']:6.1f}")
     p(imu_ready_line(robot, k.now_ns))
+    for line in cost_lines(robot):
+        p(line)
     for h in summary.holds.values():
         p(f"\n{h.name}: {h.takes} takes, {h.timeouts} failed or timed-out takes; longest hold:")
         for name, ns in sorted(h.longest.items(), key=lambda kv: -kv[1]):
@@ -196,6 +199,27 @@ def print_summary(robot: Any, summary: RunSummary, duration_ms: float, wall: flo
         p(f"  estimated  x {est[0]:8.1f} mm  y {est[1]:8.1f} mm  yaw {est[2]:8.2f} deg "
           f"(true turn since boot {wrap_deg(turned):+.2f} deg, yaw error {err:+.2f} deg; "
           f"{what})")
+
+
+def cost_lines(robot: Any) -> list[str]:
+    """Serial's waits on the USB-CDC buffer (with a host attached) and this boot's flash stalls."""
+    k = robot.kernel
+    out = []
+    cdc = k.hw.get("hwcdc")
+    if cdc is not None and cdc.host_attached:
+        st = cdc.stats
+        longest = max(st.wait_spans, key=lambda s: s[1] - s[0], default=None)
+        who = f", longest {st.longest_wait_ns / 1e6:.1f} ms ({longest[2]})" if longest else ""
+        out.append(f"Serial (USB-CDC, host at {cdc.rate} B/s): {st.bytes_written} bytes, "
+                   f"{st.waits} waits on a full TX buffer, {st.wait_ns / 1e6:.1f} ms in all{who}; "
+                   f"{st.bytes_dropped} bytes lost")
+    op = k.locals.get("flash_op")
+    if op is not None:
+        st = op.stats
+        total = sum(b - a for a, b, _ in st.stalls) / 1e6
+        out.append(f"Flash: {st.erases} sector erases, {st.programs} page programs; both cores "
+                   f"stalled {total:.1f} ms in all (this boot)")
+    return out
 
 
 def imu_ready_line(robot: Any, now_ns: int) -> str:

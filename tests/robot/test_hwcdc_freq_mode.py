@@ -173,3 +173,15 @@ def test_freq_mode_is_validated() -> None:
     with pytest.raises(ScenarioError, match="tof.freq_mode"):
         parse_scenario('[tof]\nfreq_mode = "fast"\n')
     assert default_scenario().tof.freq_mode == "reject"
+
+
+def test_run_summary_reports_serial_waits_and_flash_stalls(tmp_path, capsys) -> None:
+    from emu.cli import main
+    sc = tmp_path / "host.toml"
+    sc.write_text('name = "serial-host"\nduration_ms = 3000\n[serial]\nhost_attached = true\n'
+                  'drain_bytes_per_s = 4000.0\n')
+    assert main(["run", "--quiet", "--scenario", str(sc)]) == 0
+    out = capsys.readouterr().out
+    serial = next(ln for ln in out.splitlines() if ln.startswith("Serial (USB-CDC"))
+    assert "host at 4000 B/s" in serial and "(loopTask)" in serial and "0 bytes lost" in serial
+    assert "Flash: 1 sector erases, 2 page programs; both cores stalled 46.4 ms" in out
