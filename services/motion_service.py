@@ -276,7 +276,9 @@ class MotionService:
                     L = T = R = 0.0
                     st.deadman_stops += 1
             elif teleop > 0 and now - last_command > teleop:
-                L = T = R = 0.0  # the local copies only (already zero): no deadman [defect]
+                # the local copies only (already zero): no deadman [defect]; svc-motion-odom.md
+                # 2.4 step 5 reads as if the stored command were zeroed: the firmware does not
+                L = T = R = 0.0
             cost("motion.control")
             m = math.sqrt(L * L + T * T)
             has_translation = m > dead

@@ -76,7 +76,7 @@ class LidarLib:
             seen = wire.endTransmission() == 0
             if seen:
                 break
-            delay(PROBE_GAP_MS)  # also after the 5th failure
+            delay(PROBE_GAP_MS)  # also after the 5th failure (svc-lidar-pose.md 2.3 is silent)
         if not seen:
             ll_log("[LidarLib] probe 0x29 failed")
             return False
