@@ -89,7 +89,7 @@ class HWCDC:
         st = self.stats
         self._drain(k.now_ns)
         if not self.connected or k._cur is None or k._isr_core is not None \
-                or k.cores[k._cur.core].crit:
+                or k.cores[k._cur.core].crit or k.cores[k._cur.core].sched_suspended:
             keep = min(nbytes, self.size)  # FIFO policy: the newest bytes stay
             st.bytes_dropped += max(0, self.level + keep - self.size) + (nbytes - keep)
             self.level = min(self.size, self.level + keep)
