@@ -9,7 +9,9 @@ armed on the bus.
 from __future__ import annotations
 
 import shutil
+import struct
 import tempfile
+import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -79,6 +81,14 @@ class Robot:
             self.kernel.run(self.app, until_ms=until)
         self.world.advance_to(self.kernel.now_ns)
         return self
+
+    def event_hash(self) -> str:
+        """The kernel's event hash and the world's state now (the true pose, bit for bit): equal
+        for runs that did the same, however they were sliced, and different when the world
+        ended elsewhere."""
+        p = self.world.pose()
+        world = zlib.crc32(struct.pack("<3d", p.x_mm, p.y_mm, p.yaw_rad))
+        return f"{self.kernel.event_hash()}-{world:08x}"
 
     def close(self) -> None:
         """End the tasks and remove a temporary LittleFS directory."""

@@ -1177,7 +1177,11 @@ class Kernel:
             now = self.now_ns
             for hook in hooks:
                 hook(now, wake, core.id, t, core.idle, reason, obj)
-        self._hash = hash((self._hash, wake, core.id, t.id))
+        # hashed as the slow path's two dispatches (the idle task now, ``t`` at ``wake``), so a
+        # run's hash does not depend on where it was sliced (a slice end inside the wait takes
+        # the slow path)
+        self._hash = hash((hash((self._hash, self.now_ns, core.id, core.idle.id)), wake, core.id,
+                           t.id))
         self.now_ns = wake
 
     def _io_done(self, t: Task, gen: int) -> None:
