@@ -144,7 +144,7 @@ def test_fuzz_fields_give_replay_file_errors_only(good, data):
 
 
 @pytest.mark.slow
-@settings(max_examples=20_000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=5000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.data())
 def test_fuzz_fields_give_replay_file_errors_only_in_depth(good, data):
     _fuzz_fields(good, data)

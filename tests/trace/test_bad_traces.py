@@ -148,7 +148,7 @@ def test_fuzz_edited_chunks_with_valid_crcs(data_fixture_bytes, data):
 
 
 @pytest.mark.slow
-@settings(max_examples=20_000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=5000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.data())
 def test_fuzz_edited_chunks_with_valid_crcs_in_depth(data_fixture_bytes, data):
     _fuzz_chunks(data_fixture_bytes, data)

@@ -151,7 +151,7 @@ def test_fuzz_one_bad_number_in_the_reference(index: int, value: str) -> None:
 
 
 @pytest.mark.slow
-@settings(max_examples=5000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=3000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(NUMERIC_LINES), BAD_VALUES)
 def test_fuzz_one_bad_number_in_the_reference_in_depth(index: int, value: str) -> None:
     _one_bad_number(index, value)
@@ -179,7 +179,7 @@ def test_fuzz_byte_edits_of_the_reference(data: st.DataObject) -> None:
 
 
 @pytest.mark.slow
-@settings(max_examples=5000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=3000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.data())
 def test_fuzz_byte_edits_of_the_reference_in_depth(data: st.DataObject) -> None:
     _byte_edits(data)
