@@ -13,7 +13,7 @@ PIN := PIP_CONSTRAINT=$(CURDIR)/$(LOCK)
 $(STAMP): pyproject.toml $(LOCK)
 	$(PY) -m venv $(VENV)
 	$(PIN) $(BIN)/pip install --quiet pip setuptools wheel
-	$(PIN) $(BIN)/pip install --quiet -e '.[test,bench]'
+	$(PIN) $(BIN)/pip install --quiet -e '.[test,bench,cluster]'
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -33,7 +33,7 @@ lock:
 	rm -rf .lockvenv
 	$(PY) -m venv .lockvenv
 	.lockvenv/bin/pip install --quiet --upgrade pip setuptools wheel
-	.lockvenv/bin/pip install --quiet '.[test,bench]'
+	.lockvenv/bin/pip install --quiet '.[test,bench,cluster]'
 	{ head -n 2 $(LOCK); .lockvenv/bin/pip freeze --all --exclude bugbot-emu; } > $(LOCK).new
 	mv $(LOCK).new $(LOCK)
 	rm -rf .lockvenv build

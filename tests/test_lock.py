@@ -41,7 +41,7 @@ def _declared() -> list[Requirement]:
     reqs = [Requirement(r) for r in proj["build-system"]["requires"]]
     reqs += [Requirement(r) for r in proj["project"]["dependencies"]]
     for extra, group in sorted(proj["project"].get("optional-dependencies", {}).items()):
-        if extra in ("test", "bench"):  # what `make test` installs
+        if extra in ("test", "bench", "cluster"):  # what `make test` installs
             reqs += [Requirement(r) for r in group]
     return reqs
 

@@ -26,7 +26,6 @@ def test_without_ray_the_cluster_is_a_clear_error():
     assert out.returncode != 0 and INSTALL_HINT in out.stderr
 
 
-@pytest.mark.slow
 def test_a_local_ray_instance_gives_the_local_result():
     pytest.importorskip("ray")
     kw = dict(runs=6, detectors=None, keep_hashes=True)

@@ -86,9 +86,9 @@ def test_correct_twin_survives_1000_schedules(bug: Bug) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("bug", [pytest.param(b, id=b.name) for b in ZOO])
-def test_correct_twin_survives_random_and_deeper_pct(bug: Bug) -> None:
+def test_correct_twin_survives_every_strategy(bug: Bug) -> None:
     m = bug.module
-    for strategy, depth in (("random", 2), ("pct", 3)):
+    for strategy, depth in (("random", 2), ("pct", 3), ("focus", 2), ("focus", 3)):
         res = explore(m.fixed, runs=3000, strategy=strategy, depth=depth, until_ms=m.UNTIL_MS,
                       check=getattr(m, "check", None), accept=TWIN_ACCEPT.get(bug.name, ()))
         assert not res.failed, f"{strategy}/{depth}: {res}"
