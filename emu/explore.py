@@ -145,15 +145,17 @@ def load_callable(spec: str, root: str | None = None) -> Callable[..., Any]:
     return load_program(spec)
 
 
-@dataclass
-class ReplayRun:
-    """A replayed run: its kernel, the failure it showed, and whether that is the saved one."""
+class ReplayVerdict:
+    """What a replay showed against the saved run, and the verdict ``replay`` prints."""
 
-    kernel: Kernel
     finding: Finding | None
     reproduced: bool
     same_hash: bool
     divergence: str | None
+
+    def run_hash(self) -> str:
+        """The replayed run's event hash."""
+        raise NotImplementedError
 
     @property
     def ok(self) -> bool:
@@ -166,7 +168,21 @@ class ReplayRun:
             "NOT reproduced: same failure, different event hash" if self.reproduced
             else "NOT reproduced")
         extra = f"; diverged: {self.divergence}" if self.divergence else ""
-        return f"{what}\n{verdict} (hash {self.kernel.event_hash()}){extra}"
+        return f"{what}\n{verdict} (hash {self.run_hash()}){extra}"
+
+
+@dataclass
+class ReplayRun(ReplayVerdict):
+    """A replayed run: its kernel, the failure it showed, and whether that is the saved one."""
+
+    kernel: Kernel
+    finding: Finding | None
+    reproduced: bool
+    same_hash: bool
+    divergence: str | None
+
+    def run_hash(self) -> str:
+        return self.kernel.event_hash()
 
 
 @dataclass

@@ -50,6 +50,7 @@ from emu.explore import (
     REPLAY_FORMAT,
     REPLAY_VERSION,
     ExploreResult,
+    ReplayVerdict,
     _finding_json,
     _import_root,
     _name,
@@ -993,7 +994,7 @@ class RobotReplay:
 
 
 @dataclass
-class RobotReplayRun:
+class RobotReplayRun(ReplayVerdict):
     """A replayed robot schedule: what it showed and whether that is the saved run."""
 
     result: WindowResult
@@ -1002,18 +1003,8 @@ class RobotReplayRun:
     same_hash: bool
     divergence: str | None
 
-    @property
-    def ok(self) -> bool:
-        """The saved failure and the saved event hash, both (what ``replay`` exits 0 on)."""
-        return self.reproduced and self.same_hash
-
-    def __str__(self) -> str:
-        what = str(self.finding) if self.finding else "no failure"
-        verdict = "reproduced exactly" if self.ok else (
-            "NOT reproduced: same failure, different event hash" if self.reproduced
-            else "NOT reproduced")
-        extra = f"; diverged: {self.divergence}" if self.divergence else ""
-        return f"{what}\n{verdict} (hash {self.result.event_hash}){extra}"
+    def run_hash(self) -> str:
+        return self.result.event_hash
 
 
 def load_replay(path: str | os.PathLike[str]) -> Any:
