@@ -150,7 +150,7 @@ def serve_command(args: argparse.Namespace) -> int:
 
 def replay_command(args: argparse.Namespace) -> int:
     from emu.robot_run import finish_recorder, make_recorder
-    from robot.session import COMPARED, load_session, replay_session
+    from robot.session import COMPARED, code_digest, load_session, replay_session
 
     try:
         session = load_session(args.session)
@@ -173,6 +173,9 @@ def replay_command(args: argparse.Namespace) -> int:
     else:
         for k in res.mismatches:
             print(f"MISMATCH {k}: live {session.end.get(k)!r}, replay {r.get(k)!r}")
+        if session.code is not None and session.code != code_digest():
+            print("note: this emulator's code differs from the one that recorded the session "
+                  "(robot.session.code_digest); the mismatch may come from that")
     if args.summary_json:
         with open(args.summary_json, "w") as f:
             json.dump({"results": r, "recorded": session.end, "matches": res.matches,

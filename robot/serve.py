@@ -183,6 +183,8 @@ class LiveServer(HostSink):
                 return
 
     async def _ws(self, request: web.Request) -> web.StreamResponse:
+        if request.headers.get("Upgrade", "").lower() != "websocket":
+            return await self._http80(request)  # not an upgrade: the other handlers decide
         ws = web.WebSocketResponse(autoping=True, max_msg_size=WS_MAX_MSG)
         await ws.prepare(request)
         cid = self._id("ws")

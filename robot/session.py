@@ -21,10 +21,22 @@ from typing import Any, TextIO
 
 from robot.live_robot import HostInput, HostSink, RobotHost, RunConfig, ui_digest
 
+CODE_PACKAGES = ("emu", "devices", "world", "services", "robot")
 FORMAT = "bugbot-session"
 VERSION = 1
 RUNS_PER_LINE = 250
 COMPARED = ("end_ns", "event_hash", "serial_sha256", "packets_sha256", "http_sha256")
+
+
+def code_digest() -> str:
+    """sha256 over the emulator's Python sources (a replay by other code may differ)."""
+    import hashlib
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for pkg in CODE_PACKAGES:
+        for f in sorted((root / pkg).rglob("*.py")):
+            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
 
 
 class SessionWriter:
@@ -33,7 +45,8 @@ class SessionWriter:
     def __init__(self, path: str | Path, config: RunConfig) -> None:
         self.path = Path(path)
         self._f: TextIO | None = open(self.path, "w", encoding="utf-8")  # noqa: SIM115
-        self._line({"format": FORMAT, "version": VERSION, "config": config.to_json()})
+        self._line({"format": FORMAT, "version": VERSION, "config": config.to_json(),
+                    "code": code_digest()})
         self.inputs = 0
         self._runs: list[int] = []
 
@@ -76,6 +89,7 @@ class Session:
     config: RunConfig
     steps: tuple[int | HostInput, ...]  # run-to times and inputs, in the live order
     end: dict[str, Any] | None
+    code: str | None = None  # code_digest() of the recording emulator
 
     @property
     def inputs(self) -> tuple[HostInput, ...]:
@@ -139,7 +153,8 @@ def load_session(path: str | Path) -> Session:
         else:
             raise ValueError(f"{p}:{i}: expected an input or the end line, got keys "
                              f"{sorted(obj)}")
-    return Session(config, tuple(steps), end)
+    code = head.get("code")
+    return Session(config, tuple(steps), end, code if isinstance(code, str) else None)
 
 
 @dataclass

@@ -20,7 +20,7 @@ from services.net.ws_codec import PosePacket
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_serve_process_sigint_complete_session(tmp_path, capsys):
+def test_serve_process_sigint_complete_session(tmp_path):
     session = tmp_path / "s.session"
     trace = tmp_path / "live.bbtrace"
     cmd = [sys.executable, "-m", "emu.cli", "serve", "--http-port", "0", "--camera-port", "0",
@@ -66,8 +66,10 @@ def test_serve_process_sigint_complete_session(tmp_path, capsys):
     assert trace.stat().st_size > 1000
     s = load_session(session)
     assert s.end is not None and s.end["inputs"] == len(s.inputs) >= 7
-    assert main(["replay-session", str(session)]) == 0
-    assert "reproduces the live run exactly" in capsys.readouterr().out
+    # replayed by a process of its own too: the same code on disk as the live one
+    r = subprocess.run([sys.executable, "-m", "emu.cli", "replay-session", str(session)],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "reproduces the live run exactly" in r.stdout, r.stdout
 
 
 def test_bad_serve_options_are_named(tmp_path, capsys):

@@ -65,6 +65,7 @@ def test_config_route_shadows_config_files_and_unknown_is_500(srv):
         assert (r.status, r.body) == (500, b"")
     assert request("PUT", url(srv, "http", "/api/config"), b"x").status == 500
     assert request("DELETE", url(srv, "http", "/")).status == 500
+    assert get(url(srv, "http", "/ws")).status == 500  # no Upgrade: not the WebSocket
 
 
 def test_content_type_table():

@@ -11,7 +11,7 @@ import pytest
 
 from emu.cli import main
 from robot.host_client import RobotClient
-from robot.session import COMPARED, load_session, replay_session
+from robot.session import COMPARED, code_digest, load_session, replay_session
 from robot.testing import get, request, served, url
 from services.net.ws_codec import PosePacket
 
@@ -57,7 +57,7 @@ def recorded(tmp_path_factory):
 def test_replay_reproduces_the_live_session_exactly(recorded):
     path, ui, live = recorded
     s = load_session(path)
-    assert s.end == live
+    assert s.end == live and s.code == code_digest()
     kinds = {i.kind for i in s.inputs}
     assert {"connect", "data", "disconnect", "http", "cam_open", "cam_close"} <= kinds
     assert live["packets"] >= 2 and live["http_events"] > 5
@@ -100,3 +100,31 @@ def test_bad_session_files_are_named(tmp_path, capsys):
         assert "bugbot-emu: error:" in err and str(p) in err, (name, err)
     assert main(["replay-session", str(tmp_path / "missing")]) == 2
     assert "cannot read the session" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_soak_a_minute_of_live_driving_replays_exactly(tmp_path):
+    """60 s of wall time: a client driving at the UI's 20 ms rate, camera on with a stream open,
+    config fetched now and then; the replay reproduces it."""
+    path = tmp_path / "soak.session"
+    with served(record=str(path)) as srv:
+        port = srv.ports["http"]
+
+        async def script():
+            async with RobotClient(f"ws://127.0.0.1:{port}/ws") as a:
+                await a.camera(True)
+                loop = asyncio.get_running_loop()
+                end = loop.time() + 60
+                i = 0
+                while loop.time() < end:
+                    i += 1
+                    await a.drive(0.4 if (i // 100) % 2 else -0.4, 0.0, 0.3 * ((i // 50) % 2))
+                    await asyncio.sleep(0.02)
+                await a.stop()
+                return a.counts
+        counts = asyncio.run(script())
+        assert counts.get("PosePacket", 0) > 100
+        live = srv.join()
+    res = replay_session(load_session(path))
+    assert res.matches, res.mismatches
+    assert res.results["event_hash"] == live["event_hash"]
