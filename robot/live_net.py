@@ -16,6 +16,7 @@ from typing import Any
 from emu.kernel import Kernel
 from emu.net import NetEndpoint
 
+INBOX_KEEP = 2000  # entries of inbox_log kept (a live session posts inputs for hours)
 #: event kinds a live host posts to async_tcp (the base kinds plus port-80 HTTP requests)
 LIVE_KINDS = ("connect", "disconnect", "data", "http")
 
@@ -66,6 +67,8 @@ class LiveNet(NetEndpoint):
             self.stale_dropped += 1  # a client of an earlier boot: its connection died
             return
         super()._arrive(kind, client, data)
+        if len(self.inbox_log) > 2 * INBOX_KEEP:
+            del self.inbox_log[:-INBOX_KEEP]
         if kind == "disconnect":
             self.boot_of.pop(client, None)
 

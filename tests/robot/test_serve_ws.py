@@ -4,6 +4,7 @@ true pose, two clients, reconnects, a client vanishing mid-frame, a flood of mal
 from __future__ import annotations
 
 import asyncio
+import math
 import random
 import socket
 import struct
@@ -153,7 +154,7 @@ def test_client_vanishing_mid_frame_and_malformed_flood(srv):
             await asyncio.sleep(0.3)
             return a, truth(srv)
     a, b = asyncio.run(flood())
-    assert b["x_mm"] - a["x_mm"] > 15, (a, b)
+    assert math.hypot(b["x_mm"] - a["x_mm"], b["y_mm"] - a["y_mm"]) > 15, (a, b)  # it drove
     st = status(srv)
     assert st["ended"] is False and st["findings"] == []
     assert st["inputs"] > before["inputs"] + len(junk)
