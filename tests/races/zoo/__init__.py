@@ -45,19 +45,19 @@ class Bug:
 
 ZOO: tuple[Bug, ...] = (
     Bug("lost_update", "lost update across cores", Way(True, "race", 1, 1),
-        Way(False, "check", 64, 300)),
+        Way(False, "check", 279, 1000)),
     Bug("torn_read", "torn read of a multi-field struct", Way(True, "race", 1, 1),
-        Way(False, "check", 54, 300)),
+        Way(False, "check", 102, 300)),
     Bug("flag_handoff", "flag hand-off without synchronization", Way(True, "race", 1, 1),
-        Way(False, "check", 73, 300)),
+        Way(False, "check", 9, 300)),
     Bug("abba", "AB/BA lock order", Way(True, "lock_order", 1, 1),
-        Way(False, "deadlock", 102, 400)),
+        Way(False, "deadlock", 15, 400)),
     Bug("deadlock", "a real deadlock (mutex held while waiting for a notification)",
-        Way(True, "deadlock", 13, 100), Way(False, "deadlock", 13, 100)),
+        Way(True, "deadlock", 32, 100), Way(False, "deadlock", 32, 100)),
     Bug("prio_inversion", "unbounded priority inversion through a binary semaphore",
         Way(True, "priority_inversion", 2, 50)),
     Bug("block_in_critical", "a blocking call inside a critical section",
-        Way(True, "misuse", 19, 100), Way(False, "misuse", 19, 100)),
+        Way(True, "misuse", 43, 150), Way(False, "misuse", 43, 150)),
     Bug("lost_notification", "a lost task notification", Way(True, "check", 21, 100),
         Way(False, "check", 21, 100)),
     Bug("queue_overwrite", "a queue-overwrite loss", Way(True, "check", 17, 100),
@@ -65,7 +65,7 @@ ZOO: tuple[Bug, ...] = (
     Bug("deleted_semaphore", "use of a deleted semaphore", Way(True, "race", 1, 1),
         Way(False, "misuse", 2, 50)),
     Bug("deadline_overrun", "a deadline overrun under bus contention",
-        Way(True, "deadline_overrun", 9, 100)),
+        Way(True, "deadline_overrun", 35, 100)),
 )
 
 
