@@ -16,14 +16,18 @@ ROOT = Path(__file__).resolve().parents[2]
 SHORT = RobotTarget(after_ms=4000, window_ms=30, profile="shipped")
 
 
-@pytest.mark.skipif(ray_available(), reason="ray is installed")
-def test_without_ray_the_cluster_is_a_clear_error():
+_NO_RAY = "import sys; sys.modules['ray'] = None; from emu.cli import main; sys.exit(main())"
+
+
+def test_without_ray_the_cluster_is_a_clear_error(monkeypatch: pytest.MonkeyPatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if the package were not installed
+    assert not ray_available()
     with pytest.raises(ClusterUnavailable, match="needs Ray"):
         explore_robot(SHORT, runs=2, cluster="local")
-    out = subprocess.run([sys.executable, "-m", "emu.cli", "explore", "robot", "--cluster",
+    out = subprocess.run([sys.executable, "-c", _NO_RAY, "explore", "robot", "--cluster",
                           "local", "--runs", "2", "-q"], cwd=ROOT, capture_output=True,
                          text=True, timeout=120)
-    assert out.returncode != 0 and INSTALL_HINT in out.stderr
+    assert out.returncode != 0 and INSTALL_HINT in out.stderr, out.stderr
 
 
 def test_a_local_ray_instance_gives_the_local_result():
