@@ -147,12 +147,15 @@ def test_client_vanishing_mid_frame_and_malformed_flood(srv):
             # the robot keeps running and valid input afterwards still works
             await bot.next_packet(PosePacket, 20)
             a = truth(srv)
-            for _ in range(30):
+            b = a
+            for _ in range(300):  # up to ~9 s of wall time on a loaded machine
                 await bot.drive(0.7, 0.0, 0.0)
                 await asyncio.sleep(0.03)
+                b = truth(srv)
+                if math.hypot(b["x_mm"] - a["x_mm"], b["y_mm"] - a["y_mm"]) > 15:
+                    break
             await bot.stop()
-            await asyncio.sleep(0.3)
-            return a, truth(srv)
+            return a, b
     a, b = asyncio.run(flood())
     assert math.hypot(b["x_mm"] - a["x_mm"], b["y_mm"] - a["y_mm"]) > 15, (a, b)  # it drove
     st = status(srv)
