@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import time
 from collections.abc import Callable
+from typing import Any
 
 from world import World, default_scenario, load_scenario
 from world.drive import mix
@@ -57,7 +58,8 @@ def _pushing(t: int) -> tuple[float, float, float, float] | None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Print wall ms per emulated second for the three configurations (and the contact case)."""
+    """Print wall ms per emulated second for the three configurations (and the contact case),
+    then the camera set-up figures."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--scenario", help="scenario TOML (default: the built-in one)")
     parser.add_argument("--seconds", type=float, help="emulated seconds (default: duration)")
@@ -76,6 +78,40 @@ def main(argv: list[str] | None = None) -> None:
     for label, kwargs in rows:
         per_s = run(scenario, seconds, **kwargs)  # type: ignore[arg-type]
         print(f"  {label:46s} {per_s * 1e3:7.2f} ms per emulated s  ({1 / per_s:6.0f}x real time)")
+    painter_groups_figures()
+
+
+def painter_groups_figures(sizes: tuple[tuple[int, int], ...] = ((200, 100), (2000, 1000))
+                           ) -> None:
+    """Camera set-up (painter groups) on a grid of boxes with tags, against the scan of every
+    obstacle for every tag that it replaced, in the same run."""
+    from world.camera import _on_prism, _painter_groups
+    print("camera painter groups (obstacles x tags): grid lookup vs scanning every obstacle")
+    for n, t in sizes:
+        arena = grid_arena(n, t)
+        t0 = time.perf_counter()
+        _, items = _painter_groups(arena)
+        grid_s = time.perf_counter() - t0
+        obstacles = [it for it in items if it.faces is not None]
+        k = max(1, t // 20)  # the baseline on a sample of tags (it is quadratic)
+        t0 = time.perf_counter()
+        for tag in arena.tags[:k]:
+            next((it for it in obstacles if _on_prism(tag, it)), None)
+        scan_s = (time.perf_counter() - t0) * t / k
+        print(f"  {n:5d} x {t:4d}: grid {grid_s * 1e3:8.1f} ms   scan (est.) {scan_s * 1e3:9.1f} ms"
+              f"   ({scan_s / grid_s:5.0f}x)")
+
+
+def grid_arena(n: int, t: int) -> Any:
+    """``n`` boxes on a 45 mm grid and ``t`` tags, every other one on a box face."""
+    from world.arena import Arena, Box, Tag
+    boxes = tuple(Box(x=100 + (i % 100) * 45.0, y=100 + (i // 100) * 45.0, width=20.0,
+                      depth=20.0, yaw=0.0, height=50.0, shade=100) for i in range(n))
+    tags = tuple(Tag(id=j % 30, x=100 + (j % 100) * 45.0 + (10.0 if j % 2 == 0 else 22.0),
+                     y=100 + (j // 100) * 45.0, z=25.0, face_rad=0.0, size=15.0)
+                 for j in range(t))
+    return Arena(width=5000.0, height=5000.0, wall_height=200.0, walls=(), boxes=boxes,
+                 cylinders=(), tags=tags)
 
 
 if __name__ == "__main__":

@@ -249,8 +249,9 @@ def _painter_groups(arena: Arena) -> tuple[list[Tag], list[_Item]]:
     for c in arena.cylinders:
         items.append(_Item(np.array([c.x, c.y]), _prism_faces(c.polygon(), c.height, c.shade), []))
     wall_tags: list[Tag] = []
+    near = _FootprintGrid(items)
     for tag in arena.tags:
-        host = next((it for it in items if _on_prism(tag, it)), None)
+        host = next((it for it in near.candidates(tag.x, tag.y) if _on_prism(tag, it)), None)
         if host is not None:
             host.tags.append(tag)
         elif _on_wall(tag, arena):
@@ -258,6 +259,30 @@ def _painter_groups(arena: Arena) -> tuple[list[Tag], list[_Item]]:
         else:
             items.append(_Item(np.array([tag.x, tag.y]), None, [tag]))
     return wall_tags, items
+
+
+class _FootprintGrid:
+    """Obstacles bucketed by the grid cells their footprint (plus ATTACH_MM) covers, so that
+    finding a tag's host looks at a few neighbours, not every obstacle: building the painter
+    groups is linear in obstacles + tags instead of their product."""
+
+    CELL_MM = 100.0
+
+    def __init__(self, items: list[_Item]) -> None:
+        self.cells: dict[tuple[int, int], list[int]] = {}
+        self.items = items
+        c = self.CELL_MM
+        for i, it in enumerate(items):
+            xy = np.vstack([poly[:, :2] for poly, normal, _ in it.faces if normal is not None])
+            (x0, y0), (x1, y1) = xy.min(axis=0) - ATTACH_MM, xy.max(axis=0) + ATTACH_MM
+            for gx in range(math.floor(x0 / c), math.floor(x1 / c) + 1):
+                for gy in range(math.floor(y0 / c), math.floor(y1 / c) + 1):
+                    self.cells.setdefault((gx, gy), []).append(i)
+
+    def candidates(self, x: float, y: float) -> list[_Item]:
+        """The obstacles whose footprint cell covers (x, y), in arena order (first wins)."""
+        c = self.CELL_MM
+        return [self.items[i] for i in self.cells.get((math.floor(x / c), math.floor(y / c)), ())]
 
 
 def _prism_faces(footprint: np.ndarray, height: float,
