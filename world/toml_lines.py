@@ -132,13 +132,15 @@ def key_lines(text: str) -> dict[Path, int]:
             is_array = line.startswith("[[")
             inner = line[2 : line.find("]]")] if is_array else line[1 : line.find("]")]
             table = _resolve(_split_key(inner), counts, is_array)
-            lines.setdefault(table, number)
+            for end in range(1, len(table) + 1):  # the tables (and array) a header implies
+                lines.setdefault(table[:end], number)
             continue
         eq = _key_end(line)
         if eq < 0:
             continue
         path = table + tuple(_split_key(line[:eq]))
-        lines.setdefault(path, number)
+        for end in range(len(table) + 1, len(path) + 1):  # a dotted key implies its tables
+            lines.setdefault(path[:end], number)
         value = line[eq + 1 :].strip()
         for triple in ('"""', "'''"):
             if value.startswith(triple) and value.count(triple) == 1:

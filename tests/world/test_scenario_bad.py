@@ -189,3 +189,22 @@ def test_schema_tables_all_have_a_fuzzable_line() -> None:
     tables_with_numbers = {t for t, fs in SCHEMA.items() if any(f.numeric for f in fs)}
     assert {"", "arena", "robot", "drive", "physics", "tof", "camera"} <= tables_with_numbers
     assert len(NUMERIC_LINES) > 40
+
+
+def test_an_unknown_array_of_tables_is_reported_on_its_header_line() -> None:
+    """A damaged [[timeline]] header ("[[imeline]]", found by the byte-edit fuzz) names its line."""
+    lines = REFERENCE.splitlines()
+    n = next(i for i, line in enumerate(lines) if line.strip() == "[[timeline]]")
+    lines[n] = "[[imeline]]"
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario("\n".join(lines), "fuzz")
+    assert e.value.line == n + 1 and "imeline" in str(e.value) and "unknown key" in str(e.value)
+
+
+def test_an_unknown_dotted_table_is_reported_on_its_header_line() -> None:
+    lines = REFERENCE.splitlines()
+    n = next(i for i, line in enumerate(lines) if line.strip() == "[[timeline]]")
+    lines[n] = "[[t.imeline]]"
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario("\n".join(lines), "fuzz")
+    assert e.value.line == n + 1 and "unknown key" in str(e.value)
