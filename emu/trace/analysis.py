@@ -476,6 +476,15 @@ class Analyzer(Sched):
         sched = {F.SWITCH, F.STATE, F.DELETE, F.WAKE}
         handlers = {F.API: self._api, F.CRIT: self._crit, F.ISR: self._isr,
                     F.EVENT: self._event, F.FINDING: self._finding}
+        try:
+            self.n_events = self._replay_events(sched, handlers)
+            return self._finish()
+        except (IndexError, KeyError, TypeError, ValueError) as e:
+            raise F.TraceError(f"damaged trace: a record refers to a task, object or string "
+                               f"its tables do not have ({type(e).__name__}: {e})") from e
+
+    def _replay_events(self, sched: set[int], handlers: dict[int, Any]) -> int:
+        """Feed every record to the state machines; the number of records."""
         feed = self.feed
         n = 0
         for ev in self.trace.events():
@@ -504,7 +513,10 @@ class Analyzer(Sched):
                 h = handlers.get(code)
                 if h is not None:
                     h(ev)
-        self.n_events = n
+        return n
+
+    def _finish(self) -> Analysis:
+        """Close what is open at the end of the run and compute the results."""
         end = max(self.trace.end_ns, self.now)
         for task, st in enumerate(self.state):  # close what is open at the end of the run
             if st == RUNNING:

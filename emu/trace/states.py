@@ -17,6 +17,9 @@ from emu.trace.reader import Trace
 NEW, READY, BLOCKED, SUSPENDED, DELETED, RUNNING = (F.NEW, F.READY, F.BLOCKED, F.SUSPENDED,
                                                     F.DELETED, F.RUNNING)
 
+#: More cores than any trace of this machine can have (a larger id is a damaged record).
+MAX_CORES = 64
+
 
 class Sched:
     """Replays task states; subclasses override :meth:`changed` and :meth:`core_changed`."""
@@ -58,6 +61,8 @@ class Sched:
     def switch(self, t: int, core: int, nxt: int) -> None:
         """``core`` runs ``nxt`` from ``t``."""
         run = self.running
+        if not 0 <= core < MAX_CORES:
+            raise IndexError(f"core {core} out of range")
         while len(run) <= core:
             run.append(-1)
         prev = run[core]
@@ -109,6 +114,8 @@ class LoadBins:
         self.since: list[int] = []
 
     def _core(self, core: int) -> None:
+        if not 0 <= core < MAX_CORES:
+            raise IndexError(f"core {core} out of range")
         while len(self.acc) <= core:
             self.acc.append(0)
             self.since.append(-1)

@@ -57,22 +57,37 @@ def given(start_ns: int, end_ns: int) -> dict[str, Any]:
 
 
 def _busiest(act: Activity, lo: int, end: int) -> tuple[int, tuple[int, int]]:
-    """The candidate start bin from ``lo`` (ns) with the most activity, and its counts."""
+    """The candidate start bin from ``lo`` (ns) with the most activity, and its counts.
+
+    Of equally busy starts, the middle of the first stretch of them. The score of a start only
+    changes where an active bin enters or leaves its window, so this walks those points (the
+    work follows the trace's activity, not its length: a damaged time cannot make it huge)."""
     first = -(-lo // STEP_NS)
     last = max((end - WIDTH_NS) // STEP_NS, 0)
     if first > last:  # the run's last plot width starts before the first full step
         first = last
-    bins = range(first, last + _STEPS)
-    per = [act.runs.get(j, 0) + act.bus.get(j, 0) for j in bins]
-    score = sum(per[:_STEPS])
-    best, best_k, ties = score, first, 1
-    for i in range(1, last - first + 1):
-        score += per[i + _STEPS - 1] - per[i - 1]
+    hi = last + _STEPS - 1  # the last bin a candidate window covers
+    delta: dict[int, int] = {}
+    for table in (act.runs, act.bus):
+        for j, w in table.items():
+            if w and first <= j <= hi:
+                s = max(j - _STEPS + 1, first)  # the first start whose window holds bin j
+                delta[s] = delta.get(s, 0) + w
+                if j + 1 <= last:  # the first start past it
+                    delta[j + 1] = delta.get(j + 1, 0) - w
+    points = sorted(set(delta) | {first})
+    best, best_start, best_len = -1, first, 1
+    score, run_start, run_score = 0, first, None
+    for n, p in enumerate(points):
+        score += delta.get(p, 0)
+        if score != run_score:
+            run_start, run_score = p, score
+        stop = points[n + 1] if n + 1 < len(points) else last + 1
         if score > best:
-            best, best_k, ties = score, first + i, 1
-        elif score == best and best_k + ties == first + i:
-            ties += 1
-    k = best_k + (ties - 1) // 2
+            best, best_start = score, run_start
+        if run_start == best_start and score == best:
+            best_len = stop - run_start  # the first best stretch, as far as it goes
+    k = best_start + (best_len - 1) // 2
     return k, act.count(k)
 
 

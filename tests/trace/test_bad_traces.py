@@ -157,3 +157,26 @@ def test_fuzz_edited_chunks_with_valid_crcs_in_depth(data_fixture_bytes, data):
 @pytest.fixture(scope="module")
 def data_fixture_bytes(data) -> bytes:
     return data
+
+
+def _fuzz_analysis(data_fixture_bytes: bytes, data: st.DataObject) -> None:
+    """Edited event words (valid CRCs, right types) analyse or give a TraceError: never an
+    IndexError from a dangling id, never a window search as long as a damaged time."""
+    from emu.trace import analyze
+    head, chunks = _split(data_fixture_bytes)
+    c = data.draw(st.sampled_from([c for c in chunks if c[0] == b"EVTS"]))
+    buf = bytearray(zlib.decompress(c[2]))
+    for at, byte in data.draw(st.lists(st.tuples(st.integers(0, len(buf) - 1),
+                                                 st.integers(0, 255)), min_size=1, max_size=4)):
+        buf[at] = byte
+    c[2] = zlib.compress(bytes(buf))
+    try:
+        analyze(Trace.from_bytes(_join(head, chunks)))
+    except TraceError:
+        pass
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_fuzz_analysis_of_edited_events(data_fixture_bytes, data):
+    _fuzz_analysis(data_fixture_bytes, data)
