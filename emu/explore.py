@@ -185,6 +185,18 @@ class ReplayRun(ReplayVerdict):
         return self.kernel.event_hash()
 
 
+def write_replay_json(path: str | os.PathLike[str], data: dict[str, Any]) -> str:
+    """Write a replay file (making its folder); returns the path."""
+    p = os.fspath(path)
+    d = os.path.dirname(p)
+    if d:
+        os.makedirs(d, exist_ok=True)
+    with open(p, "w") as f:
+        json.dump(data, f, indent=1)
+        f.write("\n")
+    return p
+
+
 @dataclass
 class Replay:
     """A saved schedule: program, settings and the non-nominal answers, with what it showed."""
@@ -231,14 +243,7 @@ class Replay:
 
     def save(self, path: str | os.PathLike[str]) -> str:
         """Write the replay as JSON; returns the path."""
-        p = os.fspath(path)
-        d = os.path.dirname(p)
-        if d:
-            os.makedirs(d, exist_ok=True)
-        with open(p, "w") as f:
-            json.dump(self.to_json(), f, indent=1)
-            f.write("\n")
-        return p
+        return write_replay_json(path, self.to_json())
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Replay:

@@ -59,6 +59,7 @@ from emu.explore import (
     minimize,
     program_spec,
     same_failure,
+    write_replay_json,
 )
 from emu.snapshot import DEFAULT_TIMEOUT_S, ChildFailed, ForkPool, fork_available, run_forked
 from emu.strategies import DEFAULT_MAX_DELAY_US, Perturb
@@ -941,14 +942,7 @@ class RobotReplay:
 
     def save(self, path: str | os.PathLike[str]) -> str:
         """Write the replay as JSON; returns the path."""
-        p = os.fspath(path)
-        d = os.path.dirname(p)
-        if d:
-            os.makedirs(d, exist_ok=True)
-        with open(p, "w") as f:
-            json.dump(self.to_json(), f, indent=1)
-            f.write("\n")
-        return p
+        return write_replay_json(path, self.to_json())
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> RobotReplay:
