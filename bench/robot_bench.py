@@ -14,8 +14,8 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
-from emu.assembly import build_robot
-from emu.run_summary import RunSummary
+from robot.assembly import build_robot
+from robot.run_summary import RunSummary
 from world.scenario import default_scenario
 
 

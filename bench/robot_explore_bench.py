@@ -20,14 +20,14 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from emu.robot_explore import (  # noqa: E402
+from emu.snapshot import fork_available  # noqa: E402
+from robot.robot_explore import (  # noqa: E402
     Booted,
     RobotTarget,
     WindowSpec,
     explore_robot,
     robot_detectors,
 )
-from emu.snapshot import fork_available  # noqa: E402
 
 AFTER_MS = 4000.0
 PROFILE: list[str | None] = [None]  # the firmware profile (--profile; None: the default)

@@ -97,7 +97,7 @@ WORKLOADS: dict[str, Callable[[], None] | None] = {ROBOT: None, "demo": demo,
 
 def _robot_available() -> bool:
     try:
-        import emu.assembly  # noqa: F401
+        import robot.assembly  # noqa: F401
     except ImportError:
         return False
     return True
@@ -114,7 +114,7 @@ def run_once(name: str, until_ms: float, mode: str, tmp: str) -> tuple[float, fl
     monitors: list[Any] = [rec] if rec else [HooksOnly()] if mode == "hooks" else []
     robot = None
     if name == ROBOT:
-        from emu.assembly import build_robot
+        from robot.assembly import build_robot
         robot = build_robot(monitors=monitors)
     else:
         k = Kernel(seed=0, monitors=monitors)

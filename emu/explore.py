@@ -437,7 +437,7 @@ def explore(app_main: Callable[[], Any], *, runs: int = 1000,
     in the replay file when it cannot be derived from ``app_main``.
 
     ``app_main`` may also be an exploration target with its own ``explore`` method, such as
-    :class:`emu.robot_explore.RobotTarget` (the whole robot: boot once, fork per schedule);
+    :class:`robot.robot_explore.RobotTarget` (the whole robot: boot once, fork per schedule);
     the same arguments, and ``target_options`` (e.g. ``snapshot="scratch"``), are passed on.
     """
     target_explore = getattr(app_main, "explore", None)

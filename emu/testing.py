@@ -162,7 +162,7 @@ def schedules(app_main: Callable[[], Any] | None = None, *, until_ms: float | No
     Indices range over the nominal run's choice points (measured once per program) unless
     ``max_index`` is given; answers over 1..max_delay_us (clipped per choice). ``pct=True``
     also draws a PCT seed (shrinking towards none). ``app_main`` may be a target such as
-    :class:`emu.robot_explore.RobotTarget`: indices then range over its window's choice points.
+    :class:`robot.robot_explore.RobotTarget`: indices then range over its window's choice points.
     """
     if max_index is None:
         if app_main is not None and hasattr(app_main, "choice_points"):
@@ -183,7 +183,7 @@ def robot_schedules(target: Any, *, max_perturbations: int = 2, max_index: int |
                     depth: int = 2) -> st.SearchStrategy[Schedule]:
     """Hypothesis strategy of robot schedules: plans over ``target``'s window (indices from T).
 
-    ``target`` is a :class:`emu.robot_explore.RobotTarget`; its nominal window is measured once
+    ``target`` is a :class:`robot.robot_explore.RobotTarget`; its nominal window is measured once
     per process (from one boot, kept for the test session) to bound the indices."""
     if not hasattr(target, "choice_points"):
         raise TypeError(f"robot_schedules() needs a RobotTarget, not {target!r}")
@@ -247,7 +247,7 @@ def run_schedule(app_main: Callable[[], Any], schedule: Schedule, *,
     On failure the plan is first made 1-minimal (``minimize``; at most a few extra runs, and
     only for failing schedules of two or more holds), then the replay is saved as
     ``<replay_dir>/<test name>.json`` (overwritten by each failing example, so after shrinking
-    it holds the minimal one). ``app_main`` may be a :class:`emu.robot_explore.RobotTarget`:
+    it holds the minimal one). ``app_main`` may be a :class:`robot.robot_explore.RobotTarget`:
     the schedule then runs in its window, forked from one boot kept for this process (the
     exception's ``kernel`` is None: the run was in a child; nothing is minimized).
     """

@@ -10,8 +10,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from emu.cli import CliError
-from emu.cli_args import natural, output_path, positive_ms, trace_path
+from robot.cli import CliError
+from robot.cli_args import natural, output_path, positive_ms, trace_path
 
 
 def _port(text: str) -> int:
@@ -78,8 +78,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run_config(args: argparse.Namespace) -> Any:
     """The RunConfig the serve options describe (checked: a bad one is a CliError)."""
-    from emu.robot_run import load_scenario_arg, parse_fixes
     from robot.live_robot import RunConfig, default_scenario_text, ui_digest
+    from robot.robot_run import load_scenario_arg, parse_fixes
     from services.profiles import PROFILES
 
     sc = load_scenario_arg(args.scenario)  # validates the file
@@ -104,7 +104,7 @@ def run_config(args: argparse.Namespace) -> Any:
 
 
 def serve_command(args: argparse.Namespace) -> int:
-    from emu.robot_run import finish_recorder, make_recorder
+    from robot.robot_run import finish_recorder, make_recorder
     from robot.serve import LiveServer, ServeOptions
 
     config = run_config(args)
@@ -149,7 +149,7 @@ def serve_command(args: argparse.Namespace) -> int:
 
 
 def replay_command(args: argparse.Namespace) -> int:
-    from emu.robot_run import finish_recorder, make_recorder
+    from robot.robot_run import finish_recorder, make_recorder
     from robot.session import COMPARED, code_digest, load_session, replay_session
 
     try:

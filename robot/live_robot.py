@@ -202,8 +202,8 @@ class RobotHost:
     OUTBOX_KEEP = 2000  # frames kept in net.outbox (the digests cover them all)
 
     def __post_init__(self) -> None:
-        from emu.assembly import build_robot
-        from emu.robot_run import parse_fixes
+        from robot.assembly import build_robot
+        from robot.robot_run import parse_fixes
         from world.scenario import parse_scenario
 
         c = self.config

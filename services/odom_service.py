@@ -49,7 +49,7 @@ NOT_READY_RETRY_MS = 100
 FALLBACK_PERIOD_MS = 4
 ACCEL_NOT_READY_G = 9.9
 FIX_MAX_GAP_S = 0.5  # fix h2: gaps up to this are integrated with the current rate
-PHASE_MARKER = "phase"  # emu.run_summary.PHASE_MARKER
+PHASE_MARKER = "phase"  # robot.run_summary.PHASE_MARKER
 PHASE_INIT = "init+calib"  # 500 ms, BMI270 init (5 s lock wait), 300 bias samples
 PHASE_LOOP = "periodic"  # the 5 ms vTaskDelayUntil loop
 

@@ -59,7 +59,7 @@ def test_a_take_with_portmax_delay_still_waits_for_ever():
 def test_boot_delay_minus_one_sleeps_in_setup_without_a_finding(tmp_path):
     import shutil
 
-    from emu.assembly import SHIPPED_CONFIG, build_robot
+    from robot.assembly import SHIPPED_CONFIG, build_robot
     from world.scenario import parse_scenario
     cfg = tmp_path / "config"
     cfg.mkdir()

@@ -8,7 +8,7 @@ import sys
 
 
 def _bench(tmp_path: object, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "emu.cli", "bench", *args], cwd=str(tmp_path),
+    return subprocess.run([sys.executable, "-m", "robot.cli", "bench", *args], cwd=str(tmp_path),
                           capture_output=True, text=True, timeout=300,
                           env={**os.environ, "PYTHONPATH": ""})
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from emu.assembly import build_robot
+from robot.assembly import build_robot
 from world.scenario import default_scenario, parse_scenario
 
 

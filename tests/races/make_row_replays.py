@@ -7,7 +7,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from emu.robot_explore import explore_robot, robot_detectors
+from robot.robot_explore import explore_robot, robot_detectors
 from tests.races.thread_safety import ROWS
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -11,9 +11,9 @@ from emu.detectors.atomicity import Atomicity, object_of
 from emu.explore import explore
 from emu.freertos import cpu_us, portENTER_CRITICAL, portEXIT_CRITICAL, portMUX_TYPE, vTaskDelay
 from emu.kernel import Kernel
-from emu.robot_explore import RobotTarget, explore_robot
 from emu.shared import Shared, SharedStruct
 from emu.strategies import Perturb
+from robot.robot_explore import RobotTarget, explore_robot
 from tests.races.robot_rigs import atomic_pose_writer_rig, pose_writer_rig
 from tests.races.zoo._util import spawn
 

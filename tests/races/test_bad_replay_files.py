@@ -14,9 +14,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from emu.cli import main
 from emu.explore import REPLAY_FORMAT, REPLAY_VERSION, Replay, explore
 from emu.replay_file import ReplayFileError, check_replay
+from robot.cli import main
 from tests.races.zoo.lost_update import buggy
 
 PROGRAM = "tests.races.zoo.lost_update:buggy"

@@ -40,7 +40,7 @@ def _found(bug: Bug, way: Way, tmp_path: object) -> str:
 @pytest.mark.parametrize(("bug", "way"), _ways())
 def test_failure_reproduces_in_fresh_process(bug: Bug, way: Way, tmp_path: object) -> None:
     path = _found(bug, way, tmp_path)
-    p = subprocess.run([sys.executable, "-m", "emu.cli", "replay", path], cwd=str(tmp_path),
+    p = subprocess.run([sys.executable, "-m", "robot.cli", "replay", path], cwd=str(tmp_path),
                        capture_output=True, text=True, timeout=120,
                        env={**os.environ, "PYTHONPATH": ""})
     assert p.returncode == 0, p.stdout + p.stderr
@@ -100,7 +100,7 @@ def test_replay_writes_a_trace(tmp_path: object) -> None:
     assert res.replay is not None
     path = res.replay.save(os.path.join(str(tmp_path), "r.json"))
     out = os.path.join(str(tmp_path), "trace.json")
-    p = subprocess.run([sys.executable, "-m", "emu.cli", "replay", path, "--trace", out],
+    p = subprocess.run([sys.executable, "-m", "robot.cli", "replay", path, "--trace", out],
                        cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "reproduced exactly" in p.stdout and os.path.getsize(out) > 0

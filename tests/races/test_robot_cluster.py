@@ -9,14 +9,14 @@ from pathlib import Path
 
 import pytest
 
-from emu.cluster import INSTALL_HINT, ClusterUnavailable, ray_available
-from emu.robot_explore import RobotTarget, explore_robot
+from robot.cluster import INSTALL_HINT, ClusterUnavailable, ray_available
+from robot.robot_explore import RobotTarget, explore_robot
 
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = RobotTarget(after_ms=4000, window_ms=30, profile="shipped")
 
 
-_NO_RAY = "import sys; sys.modules['ray'] = None; from emu.cli import main; sys.exit(main())"
+_NO_RAY = "import sys; sys.modules['ray'] = None; from robot.cli import main; sys.exit(main())"
 
 
 def test_without_ray_the_cluster_is_a_clear_error(monkeypatch: pytest.MonkeyPatch):

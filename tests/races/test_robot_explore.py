@@ -16,7 +16,9 @@ from hypothesis import given
 
 from emu.detectors import Accept
 from emu.explore import explore
-from emu.robot_explore import (
+from emu.snapshot import fork_available
+from emu.testing import ScheduleFailure, race_settings, robot_schedules, run_schedule
+from robot.robot_explore import (
     KNOWN_FINDINGS,
     RobotReplay,
     RobotTarget,
@@ -28,8 +30,6 @@ from emu.robot_explore import (
     make_runner,
     resolve_mode,
 )
-from emu.snapshot import fork_available
-from emu.testing import ScheduleFailure, race_settings, robot_schedules, run_schedule
 from tests.races.robot_rigs import no_hold_over_500us
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -99,7 +99,7 @@ def test_replay_of_a_forked_schedule_replays_in_a_fresh_process(tmp_path, job):
         r.close()
     assert res.log, "the schedule should answer some choice non-nominally"
     path = RobotReplay.of(spec, res, None, "pct", 1).save(tmp_path / "r.json")
-    out = subprocess.run([sys.executable, "-m", "emu.cli", "replay", path], cwd=ROOT,
+    out = subprocess.run([sys.executable, "-m", "robot.cli", "replay", path], cwd=ROOT,
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
     assert f"reproduced exactly (hash {res.event_hash})" in out.stdout
@@ -241,7 +241,7 @@ def test_a_failing_robot_schedule_saves_a_replay(tmp_path):
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "emu.cli", *args], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "robot.cli", *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=300)
 
 

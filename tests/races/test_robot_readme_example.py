@@ -2,8 +2,8 @@
 
 from hypothesis import given
 
-from emu.robot_explore import RobotTarget
 from emu.testing import race_settings, robot_schedules, run_schedule
+from robot.robot_explore import RobotTarget
 
 
 def odom_keeps_publishing(robot):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from emu.robot_explore import RobotReplay, explore_robot, robot_detectors
+from robot.robot_explore import RobotReplay, explore_robot, robot_detectors
 from tests.races.thread_safety import ROWS
 
 REPLAYS = Path(__file__).resolve().parent / "replays"

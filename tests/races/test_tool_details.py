@@ -85,7 +85,7 @@ def work():
 
 
 def _cli(args: list[str], cwd: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "emu.cli", *args], cwd=cwd,
+    return subprocess.run([sys.executable, "-m", "robot.cli", *args], cwd=cwd,
                           capture_output=True, text=True, timeout=120,
                           env={**os.environ, "PYTHONPATH": ROOT})
 

@@ -67,7 +67,7 @@ def test_bug_found_by_hypothesis_and_shrunk(bug: Bug, tmp_path: object) -> None:
     for i in range(len(sched)):
         fewer = replace(sched, plan=sched.plan[:i] + sched.plan[i + 1:])
         assert not fails(m.buggy, fewer, **kw), f"{sched} is not minimal: {fewer} fails too"
-    p = subprocess.run([sys.executable, "-m", "emu.cli", "replay", exc.value.replay_path],
+    p = subprocess.run([sys.executable, "-m", "robot.cli", "replay", exc.value.replay_path],
                        cwd=str(tmp_path), capture_output=True, text=True, timeout=120,
                        env={**os.environ, "PYTHONPATH": ROOT})
     assert p.returncode == 0, p.stdout + p.stderr

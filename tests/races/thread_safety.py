@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from emu.hooks import Monitor
-from emu.robot_explore import RobotTarget
 from emu.shared import Shared
+from robot.robot_explore import RobotTarget
 from tests.races.robot_rigs import grid_reader_rig, pose_writer_rig
 
 SCENARIOS = Path(__file__).resolve().parent / "scenarios"

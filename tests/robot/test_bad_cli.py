@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from emu import cli_args
-from emu.cli import main
+from robot import cli_args
+from robot.cli import main
 from world.scenario import MAX_DURATION_MS
 
 BAD = [

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from devices import faults as F
 from devices.i2c_bus import OK, TIMEOUT
-from emu.cli import main
+from robot.cli import main
 from tests.devices.helpers import FakeKernel  # noqa: F401 - the bus helpers' kernel
 from tests.devices.test_i2c_bus import Mem, bus_with
 
@@ -71,7 +71,7 @@ def test_sda_stuck_without_a_duration_stays_until_clocked() -> None:
 
 
 def test_a_scenario_sda_stuck_uses_its_duration() -> None:
-    from emu.assembly import make_fault
+    from robot.assembly import make_fault
     from world.scenario import parse_scenario
     sc = parse_scenario('[[faults]]\nt_ms = 10\ndevice = "bus"\nkind = "sda_stuck"\n'
                         'duration_ms = 300\n')

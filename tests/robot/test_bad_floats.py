@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from emu.assembly import HOST_CLIENT, SHIPPED_CONFIG, build_robot
+from robot.assembly import HOST_CLIENT, SHIPPED_CONFIG, build_robot
 from services.fixes import FirmwareFixes
 from services.net.ws_codec import encode_vector
 from world.scenario import load_scenario, parse_scenario

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import random
 
-from emu.assembly import HOST_CLIENT, build_robot
+from robot.assembly import HOST_CLIENT, build_robot
 from services.fixes import FirmwareFixes
 from services.net.ws_codec import encode_vector
 from world.scenario import parse_scenario

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from emu.cli import main
+from robot.cli import main
 
 
 def run_cli(capsys, *argv: str) -> tuple[int, str, str]:

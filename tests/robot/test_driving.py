@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from emu.assembly import build_robot
+from robot.assembly import build_robot
 from services.fixes import FirmwareFixes
 from world.scenario import parse_scenario
 

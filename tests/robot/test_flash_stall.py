@@ -10,9 +10,9 @@ import pytest
 
 from emu import Kernel
 from emu.arduino import feed_serial, millis
-from emu.assembly import build_robot
 from emu.flash import FLASH_TIMES, flash_stats
 from emu.freertos import vTaskDelay, vTaskDelete, xTaskCreatePinnedToCore
+from robot.assembly import build_robot
 from services.config.littlefs import LittleFS
 from services.fixes import FirmwareFixes
 from world.scenario import default_scenario

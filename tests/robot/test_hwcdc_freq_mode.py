@@ -9,10 +9,10 @@ import pytest
 
 from emu import Kernel
 from emu.arduino import Serial, feed_serial, millis
-from emu.assembly import build_robot
 from emu.freertos import vTaskDelay, vTaskDelete, xTaskCreatePinnedToCore
 from emu.hooks import Monitor
 from emu.hwcdc import HWCDC, TX_BUFFER_BYTES
+from robot.assembly import build_robot
 from world.scenario import ScenarioError, SerialSpec, ToFSpec, default_scenario, parse_scenario
 
 
@@ -176,7 +176,7 @@ def test_freq_mode_is_validated() -> None:
 
 
 def test_run_summary_reports_serial_waits_and_flash_stalls(tmp_path, capsys) -> None:
-    from emu.cli import main
+    from robot.cli import main
     sc = tmp_path / "host.toml"
     sc.write_text('name = "serial-host"\nduration_ms = 3000\n[serial]\nhost_attached = true\n'
                   'drain_bytes_per_s = 4000.0\n')

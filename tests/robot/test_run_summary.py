@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from emu.assembly import build_robot
 from emu.hooks import Monitor
-from emu.robot_run import imu_ready_line
-from emu.run_summary import RunSummary
+from robot.assembly import build_robot
+from robot.robot_run import imu_ready_line
+from robot.run_summary import RunSummary
 from services.fixes import FirmwareFixes
 
 
@@ -64,7 +64,7 @@ def test_faithful_odom_is_still_calibrating_and_the_summary_says_so():
 
 
 def test_summary_table_prints_a_row_per_phase(capsys):
-    from emu.cli import main
+    from robot.cli import main
     assert main(["run", "--quiet", "--duration-ms", "3500", "--fix", "h2"]) == 0
     out = capsys.readouterr().out
     odom = [ln.split() for ln in out.splitlines()

@@ -6,8 +6,8 @@ import dataclasses
 
 import pytest
 
-from emu.assembly import build_robot
-from emu.cli import main
+from robot.assembly import build_robot
+from robot.cli import main
 from services.fixes import FirmwareFixes
 from world.scenario import parse_scenario
 

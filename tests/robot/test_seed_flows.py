@@ -12,10 +12,10 @@ from typing import Any
 
 import pytest
 
-from emu.assembly import build_robot
-from emu.cli import main
-from emu.run_figures import SAMPLE_MS, PoseTrack, summary_dict
-from emu.run_summary import RunSummary
+from robot.assembly import build_robot
+from robot.cli import main
+from robot.run_figures import SAMPLE_MS, PoseTrack, summary_dict
+from robot.run_summary import RunSummary
 from services.core.pose_bus import PoseBus
 from services.fixes import FirmwareFixes
 from services.net.ws_codec import decode_outgoing

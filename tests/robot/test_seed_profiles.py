@@ -6,8 +6,8 @@ from dataclasses import replace
 
 import pytest
 
-from emu.assembly import build_robot
-from emu.cli import main
+from robot.assembly import build_robot
+from robot.cli import main
 from services.profiles import DEFAULT_PROFILE, PROFILES, profile_of
 from world.scenario import ScenarioError, default_scenario, parse_scenario
 

@@ -12,7 +12,7 @@ import sys
 import threading
 from pathlib import Path
 
-from emu.cli import main
+from robot.cli import main
 from robot.host_client import RobotClient
 from robot.session import load_session
 from services.net.ws_codec import PosePacket
@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_serve_process_sigint_complete_session(tmp_path):
     session = tmp_path / "s.session"
     trace = tmp_path / "live.bbtrace"
-    cmd = [sys.executable, "-m", "emu.cli", "serve", "--http-port", "0", "--camera-port", "0",
+    cmd = [sys.executable, "-m", "robot.cli", "serve", "--http-port", "0", "--camera-port", "0",
            "--debug-port", "0", "--fast-boot-ms", "4500", "--fix", "h2", "--record",
            str(session), "--trace", str(trace)]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -67,7 +67,7 @@ def test_serve_process_sigint_complete_session(tmp_path):
     s = load_session(session)
     assert s.end is not None and s.end["inputs"] == len(s.inputs) >= 7
     # replayed by a process of its own too: the same code on disk as the live one
-    r = subprocess.run([sys.executable, "-m", "emu.cli", "replay-session", str(session)],
+    r = subprocess.run([sys.executable, "-m", "robot.cli", "replay-session", str(session)],
                        cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "reproduces the live run exactly" in r.stdout, r.stdout
 

@@ -9,7 +9,7 @@ import socket
 
 import pytest
 
-from emu.cli import main
+from robot.cli import main
 from robot.host_client import RobotClient
 from robot.session import COMPARED, code_digest, load_session, replay_session
 from robot.testing import get, request, served, url

@@ -215,8 +215,8 @@ def test_c_printf_rejects_what_it_does_not_know() -> None:
 def test_robot_rtos_objects_are_named_as_the_firmware_names_them() -> None:
     import dataclasses
 
-    from emu.assembly import build_robot
     from emu.hooks import Monitor
+    from robot.assembly import build_robot
     from world.scenario import default_scenario
 
     class Names(Monitor):
@@ -244,7 +244,7 @@ def test_robot_rtos_objects_are_named_as_the_firmware_names_them() -> None:
 def _robot_with_switch(low_from_ms: float | None, until_ms: float) -> list[str]:
     import dataclasses
 
-    from emu.assembly import build_robot
+    from robot.assembly import build_robot
     from services.config.robot_config import ROBOT_CONFIG
     from world.scenario import default_scenario
     robot = build_robot(dataclasses.replace(default_scenario(), timeline=()))
@@ -285,7 +285,7 @@ def test_switch_moved_to_sleep_cycles_through_the_minimal_sleep_boot() -> None:
 def test_usb_plug_prints_a_transition_line() -> None:
     import dataclasses
 
-    from emu.assembly import build_robot
+    from robot.assembly import build_robot
     from services.config.robot_config import ROBOT_CONFIG
     from world.scenario import default_scenario
     robot = build_robot(dataclasses.replace(default_scenario(), timeline=()))

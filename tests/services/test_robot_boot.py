@@ -1,4 +1,4 @@
-"""The whole robot (emu.assembly.build_robot): boot sequence, task rates, telemetry, H2 and H4.
+"""The whole robot (robot.assembly.build_robot): boot sequence, task rates, telemetry, H2 and H4.
 
 Two 28 s runs are shared by the module, both with a steady turn from 18.5 s to 27 s (after the
 faithful build's odom has finished its bias calibration): the faithful firmware, and the build
@@ -22,7 +22,7 @@ from typing import Any
 import pytest
 
 from emu.arduino import feed_serial
-from emu.assembly import HOST_CLIENT, Robot, build_robot
+from robot.assembly import HOST_CLIENT, Robot, build_robot
 from services.config.config_shell import HELP_LINES
 from services.fixes import FirmwareFixes
 from services.main import Firmware

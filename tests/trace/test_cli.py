@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from emu.cli import main
+from robot.cli import main
 
 PROG = '''
 from emu.freertos import *

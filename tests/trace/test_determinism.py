@@ -12,11 +12,11 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _trace(out: Path, hashseed: str) -> dict[str, bytes]:
     env = dict(os.environ, PYTHONHASHSEED=hashseed)
-    subprocess.run([sys.executable, "-m", "emu.cli", "trace",
+    subprocess.run([sys.executable, "-m", "robot.cli", "trace",
                     "emu.trace.demo:app_main", "--until-ms", "60", "--out-dir",
                     str(out), "--name", "t", "--perfetto", "--json", "--vcd"],
                    cwd=ROOT, env=env, check=True, capture_output=True)
-    subprocess.run([sys.executable, "-m", "emu.cli", "report", str(out / "t.bbtrace"),
+    subprocess.run([sys.executable, "-m", "robot.cli", "report", str(out / "t.bbtrace"),
                     "--format", "json", "--out", str(out / "t.report.json")],
                    cwd=ROOT, env=env, check=True, capture_output=True)
     return {p.name: p.read_bytes() for p in sorted(out.iterdir())}

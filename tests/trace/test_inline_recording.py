@@ -210,8 +210,8 @@ def test_the_inline_recorder_is_left_out_of_the_inline_hooks_only():
 
 
 def _robot_bytes(until_ms: float, inline: bool, summary: bool = False) -> bytes:
-    from emu.assembly import build_robot
-    from emu.run_summary import RunSummary
+    from robot.assembly import build_robot
+    from robot.run_summary import RunSummary
     rec = Recorder(inline=inline, threaded=False, chunk_words=4096)
     robot = build_robot(monitors=[RunSummary(), rec] if summary else [rec])
     robot.run(until_ms=until_ms)

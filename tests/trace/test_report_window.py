@@ -7,12 +7,12 @@ import json
 
 import pytest
 
-from emu.cli import main
 from emu.trace import analyze, load
 from emu.trace import format as F
 from emu.trace import report as R
 from emu.trace import window as W
 from emu.trace.states import RUNNING
+from robot.cli import main
 
 ROBOT_MS = 2500
 

@@ -1,10 +1,10 @@
 """Robot exploration on a Ray cluster: one actor per worker, booting once, forking per schedule.
 
 Optional: needs the ``ray`` package (the ``cluster`` extra, not installed by default). The
-actors are :class:`emu.robot_explore.LocalRunner` s, so a worker on a cluster node does what a
+actors are :class:`robot.robot_explore.LocalRunner` s, so a worker on a cluster node does what a
 ``-j`` worker does here: boot the robot once to the window's start and run every schedule it is
 given in a child forked from that state. Results come back in schedule order per actor, and
-:func:`emu.robot_explore.explore_robot` picks the earliest failure as with ``-j``, so the result
+:func:`robot.robot_explore.explore_robot` picks the earliest failure as with ``-j``, so the result
 does not depend on the number of actors or on which node ran what.
 
 ::
@@ -62,7 +62,7 @@ class RayRunner:
                 ray.init(include_dashboard=False, log_to_driver=False)
             else:
                 ray.init(address=address, log_to_driver=False)
-        from emu.robot_explore import LocalRunner
+        from robot.robot_explore import LocalRunner
 
         @ray.remote
         class _Worker:

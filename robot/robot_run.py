@@ -10,8 +10,8 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
-from emu.cli import CliError
-from emu.run_summary import RunSummary
+from robot.cli import CliError
+from robot.run_summary import RunSummary
 
 #: Serial lines worth showing in the boot highlights (substrings)
 BOOT_HIGHLIGHTS = ("[BugBot]", "[I2C scan]", "[CONFIG] wifi=", "[CONFIG] ERROR", "[WiFi]",
@@ -54,7 +54,7 @@ def load_scenario_arg(path: str | None) -> Any:
 
 
 def run_robot(args: argparse.Namespace, out: TextIO | None = None) -> int:
-    from emu.assembly import build_robot
+    from robot.assembly import build_robot
 
     out = sys.stdout if out is None else out
     scenario = load_scenario_arg(args.scenario)
@@ -78,7 +78,7 @@ def run_robot(args: argparse.Namespace, out: TextIO | None = None) -> int:
     except ValueError as e:  # a scenario fault the bus cannot arm
         raise CliError(f"bad scenario {args.scenario or 'default'}: {e}") from e
     duration = args.duration_ms if args.duration_ms is not None else scenario.duration_ms
-    from emu.run_figures import SAMPLE_MS, PoseTrack
+    from robot.run_figures import SAMPLE_MS, PoseTrack
     track = PoseTrack()
     steps = max(1, math.ceil(duration / SAMPLE_MS))
     t0 = time.perf_counter()
@@ -96,7 +96,7 @@ def run_robot(args: argparse.Namespace, out: TextIO | None = None) -> int:
         if not args.quiet:
             sys.stderr.write("\n")
         print_summary(robot, summary, duration, wall, out)
-        from emu.fault_report import fault_lines
+        from robot.fault_report import fault_lines
         for line in fault_lines(robot, track.samples):
             print(("\n" if line.startswith("Faults") else "") + line, file=out)
         print_figures(robot, summary, track, duration, wall, out,
@@ -245,7 +245,7 @@ def print_figures(robot: Any, summary: RunSummary, track: Any, duration_ms: floa
     """Pose error over time, tags, packets by kind, map agreement; the JSON and the plot."""
     import json
 
-    from emu.run_figures import plot_run, summary_dict
+    from robot.run_figures import plot_run, summary_dict
     d = summary_dict(robot, summary, track, duration_ms, wall)
     p = lambda *a: print(*a, file=out)  # noqa: E731
     ps = d["pose"]

@@ -9,8 +9,8 @@ import os
 import sys
 from typing import Any
 
-from emu.cli import CliError
-from emu.cli_args import finite_ms, natural, positive_ms
+from robot.cli import CliError
+from robot.cli_args import finite_ms, natural, positive_ms
 
 #: export flag -> (file suffix, exporter function name in emu.trace)
 EXPORTS: dict[str, tuple[str, str]] = {
@@ -129,9 +129,9 @@ def _run_program(args: argparse.Namespace, path: str) -> tuple[Any, Any]:
 
 def _run_robot(args: argparse.Namespace, path: str) -> tuple[Any, Any]:
     """Run the assembled robot on ``--scenario`` with a recorder streaming to ``path``."""
-    from emu.assembly import build_robot
-    from emu.robot_run import load_scenario_arg
     from emu.trace import Recorder
+    from robot.assembly import build_robot
+    from robot.robot_run import load_scenario_arg
     scenario = load_scenario_arg(args.scenario)
     rec = Recorder(path, meta={"program": "robot", "scenario": scenario.name,
                                "until_ms": args.until_ms})

@@ -3,7 +3,7 @@
 ::
 
     from emu.explore import explore
-    from emu.robot_explore import RobotTarget
+    from robot.robot_explore import RobotTarget
     robot = RobotTarget(after_ms=4000, window_ms=500)        # the default scenario, faithful
     res = explore(robot, runs=200, accept=["known"], jobs=2)  # the hazards whose fix is off
     print(res)                                                # and what was accepted
@@ -118,7 +118,7 @@ class RobotTarget:
 
     def build(self, strategy: Strategy) -> Any:
         """The robot (not booted) with ``strategy`` answering from boot."""
-        from emu.assembly import build_robot
+        from robot.assembly import build_robot
         from services.fixes import FirmwareFixes
         kw: dict[str, Any] = {} if self.profile is None else {"profile": self.profile}
         robot = build_robot(self.load_scenario(), seed=self.seed,
@@ -685,7 +685,7 @@ def explore_robot(target: RobotTarget, *, runs: int = 100,
     ``jobs`` workers, each booting once (``snapshot="fork"``) or every schedule ("scratch").
     The result is the same whatever ``jobs`` and ``snapshot``. ``cluster``: a Ray address
     ("auto", "local", "ray://host:10001"): ``jobs`` Ray actors instead of local workers
-    (:mod:`emu.cluster`; needs the optional ``ray`` package).
+    (:mod:`robot.cluster`; needs the optional ``ray`` package).
     """
     unknown = set(ignored) - {"until_ms", "check", "program", "kernel_seed"}
     if unknown:
@@ -702,7 +702,7 @@ def explore_robot(target: RobotTarget, *, runs: int = 100,
     mode = resolve_mode(snapshot)
     runner: Any
     if cluster is not None:
-        from emu.cluster import RayRunner
+        from robot.cluster import RayRunner
         runner = RayRunner(spec, jobs, cluster, mode, timeout_s)
         n_workers = jobs
     else:

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
-from emu.cli import CliError
+from robot.cli import CliError
 
 #: benchmark name -> module in bench/
 BENCHMARKS = {

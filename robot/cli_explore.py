@@ -9,10 +9,10 @@ import sys
 import time
 from typing import Any
 
-from emu.cli_args import count, ms, natural, output_path, positive_ms, positive_seconds
 from emu.detectors import DETECTORS, Accept, default_detectors
 from emu.explore import STRATEGIES
 from emu.strategies import DEFAULT_MAX_DELAY_US
+from robot.cli_args import count, ms, natural, output_path, positive_ms, positive_seconds
 
 
 def register(subparsers: Any) -> None:
@@ -106,9 +106,9 @@ class Progress:
 
 
 def cmd_explore(args: argparse.Namespace) -> int:
-    from emu.cli import CliError
     from emu.explore import explore, load_callable
     from emu.program import ProgramError, load_program
+    from robot.cli import CliError
     if args.program == "robot":
         return cmd_explore_robot(args)
     if args.runs is None:
@@ -142,10 +142,10 @@ def cmd_explore(args: argparse.Namespace) -> int:
 
 def cmd_explore_robot(args: argparse.Namespace) -> int:
     """``explore robot``: the robot's schedules, each window forked from one boot per worker."""
-    from emu.cli import CliError
     from emu.explore import explore, load_callable
     from emu.program import ProgramError
-    from emu.robot_explore import KNOWN_FINDINGS, RobotTarget, robot_detectors
+    from robot.cli import CliError
+    from robot.robot_explore import KNOWN_FINDINGS, RobotTarget, robot_detectors
     if args.runs is None:
         args.runs = 100
     if args.runs < 1:
@@ -173,7 +173,7 @@ def cmd_explore_robot(args: argparse.Namespace) -> int:
                       timeout_s=args.timeout_s, cluster=args.cluster)
     except ValueError as e:
         raise CliError(str(e)) from e
-    except RuntimeError as e:  # emu.cluster.ClusterUnavailable: Ray missing or not starting
+    except RuntimeError as e:  # robot.cluster.ClusterUnavailable: Ray missing or not starting
         if type(e).__name__ != "ClusterUnavailable":
             raise
         raise CliError(str(e)) from e
@@ -192,9 +192,9 @@ def cmd_explore_robot(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from emu.cli import CliError
     from emu.explore import Replay
     from emu.program import ProgramError
+    from robot.cli import CliError
     if _is_robot_replay(args.file):
         return cmd_replay_robot(args)
     try:
@@ -238,9 +238,9 @@ def _is_robot_replay(path: str) -> bool:
 
 def cmd_replay_robot(args: argparse.Namespace) -> int:
     """Replay a robot schedule from scratch (boot, window) and check it reproduces."""
-    from emu.cli import CliError
     from emu.program import ProgramError
-    from emu.robot_explore import RobotReplay
+    from robot.cli import CliError
+    from robot.robot_explore import RobotReplay
     if args.program:
         raise CliError("--program does not apply to a robot replay file")
     try:
@@ -278,7 +278,7 @@ TRACE_EXPORTERS = {
 
 def _trace_recorder(path: str) -> Any:
     """A recorder from emu.trace (built separately; imported only when a trace is asked for)."""
-    from emu.cli import CliError
+    from robot.cli import CliError
     try:
         rec = importlib.import_module("emu.trace.recorder")
     except ModuleNotFoundError as e:

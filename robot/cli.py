@@ -10,10 +10,10 @@ from collections.abc import Sequence
 #: Modules that add subcommands; each has ``register(subparsers)`` adding its parsers, whose
 #: ``func(args) -> int`` runs the command. A module missing from a partial tree is skipped.
 SUBCOMMAND_MODULES = (
-    "emu.cli_run",
-    "emu.cli_trace",
-    "emu.cli_explore",
-    "emu.cli_bench",
+    "robot.cli_run",
+    "robot.cli_trace",
+    "robot.cli_explore",
+    "robot.cli_bench",
     "robot.cli_serve",
 )
 
@@ -54,6 +54,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # the subcommands raise emu.cli.CliError: run main from that module, not this __main__ copy
-    from emu.cli import main as _main
+    # the subcommands raise robot.cli.CliError: run main from that module, not this __main__ copy
+    from robot.cli import main as _main
     sys.exit(_main())

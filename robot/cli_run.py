@@ -7,8 +7,8 @@ import importlib.util
 import sys
 import time
 
-from emu.cli import CliError
-from emu.cli_args import finite_ms, output_path, trace_path
+from robot.cli import CliError
+from robot.cli_args import finite_ms, output_path, trace_path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -42,7 +42,7 @@ def run_command(args: argparse.Namespace) -> int:
         raise CliError(f"--duration-ms must be positive, not {args.duration_ms}")
     if args.demo or importlib.util.find_spec("services.main") is None:
         return run_demo(args)
-    from emu.robot_run import run_robot
+    from robot.robot_run import run_robot
     return run_robot(args)
 
 
