@@ -11,7 +11,7 @@ to near (floor, walls, wall tags, then obstacles with their tags), supersampled 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -66,9 +66,9 @@ class CameraModel:
         self._tag_index = {id(t): i for i, t in enumerate(arena.tags)}
         a = arena
         self._floor = np.array([[0, 0, 0], [a.width, 0, 0], [a.width, a.height, 0],
-                                [0, a.height, 0]], float)
+                                [0, a.height, 0]], float).tolist()
         self._walls = [(np.array([[w.x0, w.y0, 0], [w.x1, w.y1, 0], [w.x1, w.y1, w.height],
-                                  [w.x0, w.y0, w.height]], float),
+                                  [w.x0, w.y0, w.height]], float).tolist(),
                         int(self._shade["wall"] * light))
                        for w, light in zip(a.walls, WALL_LIGHT, strict=False)]
 
@@ -120,14 +120,21 @@ class CameraModel:
         return np.ascontiguousarray(frame)
 
     def _tag_outlines(self, draw: _Painter) -> dict[int, np.ndarray]:
-        """Canvas outlines of the tags that face the camera and lie in front of it, by index."""
+        """Canvas outlines of the tags that face the camera and lie in front of it, by index
+        (projected together: the same element-wise arithmetic as `_Painter.pixels`)."""
         if not len(self._tag_corners):
             return {}
         origin = draw.pose.origin
         facing = np.einsum("ij,ij->i", self._tag_normals, origin[:2] - self._tag_centres) > 0
         pc = draw.pose.to_camera(self._tag_corners.reshape(-1, 3)).reshape(-1, 4, 3)
-        front = facing & (pc[:, :, 2] >= NEAR_MM).all(axis=1)
-        return {int(i): draw.pixels(pc[i]) for i in np.flatnonzero(front)}
+        front = np.flatnonzero(facing & (pc[:, :, 2] >= NEAR_MM).all(axis=1))
+        if not len(front):
+            return {}
+        sel = pc[front]
+        z = sel[:, :, 2]
+        px = np.stack([draw.cx + draw.f * sel[:, :, 0] / z - 0.5,
+                       draw.cy + draw.f * sel[:, :, 1] / z - 0.5], 2)
+        return dict(zip(front.tolist(), px, strict=True))
 
     def _draw_tag(self, draw: _Painter, tag: Tag, outlines: dict[int, np.ndarray]) -> None:
         """Draw one tag if it is visible."""
@@ -139,15 +146,15 @@ class CameraModel:
                    outlines: dict[int, np.ndarray]) -> None:
         """An obstacle's visible faces and its tags, or a free-standing tag."""
         if item.faces is not None:
-            for poly, normal, shade in item.faces:
+            for (poly, normal, shade), (pts, centre) in zip(item.faces, item.face_pts,
+                                                            strict=True):
                 if normal is None:  # top face
                     if pose.origin[2] > poly[0, 2]:
-                        draw.polygon(poly, min(255, int(shade * self._gain * 1.05)))
+                        draw.polygon(pts, min(255, int(shade * self._gain * 1.05)))
                     continue
-                centre = poly.mean(axis=0)
-                if np.dot(normal, pose.origin[:2] - centre[:2]) > 0:
+                if np.dot(normal, pose.origin[:2] - centre) > 0:
                     light = 0.75 + 0.25 * (normal[0] * LIGHT_DIR[0] + normal[1] * LIGHT_DIR[1])
-                    draw.polygon(poly, min(255, int(shade * self._gain * light)))
+                    draw.polygon(pts, min(255, int(shade * self._gain * light)))
         for tag in item.tags:
             self._draw_tag(draw, tag, outlines)
 
@@ -178,18 +185,15 @@ class _Painter:
     def __init__(self, canvas: np.ndarray, pose: CameraPose, f: float, cx: float,
                  cy: float) -> None:
         self.canvas, self.pose, self.f, self.cx, self.cy = canvas, pose, f, cx, cy
+        self._origin, self._rot = pose.origin.tolist(), pose.rot.tolist()
 
-    def pixels(self, pc: np.ndarray) -> np.ndarray:
-        """Camera points to OpenCV pixel-centre coordinates."""
-        return np.stack([self.cx + self.f * pc[:, 0] / pc[:, 2] - 0.5,
-                         self.cy + self.f * pc[:, 1] / pc[:, 2] - 0.5], 1)
-
-    def polygon(self, world: np.ndarray, shade: int) -> None:
-        """Fill a convex 3D polygon, clipped at the near plane (plain floats: tiny polygons)."""
-        (ox, oy, oz), rot = self.pose.origin.tolist(), self.pose.rot.tolist()
-        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = rot
+    def polygon(self, world: list[list[float]], shade: int) -> None:
+        """Fill a convex 3D polygon (vertex lists), clipped at the near plane (plain floats:
+        tiny polygons)."""
+        ox, oy, oz = self._origin
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._rot
         pc = []
-        for x, y, z in world.tolist():
+        for x, y, z in world:
             dx, dy, dz = x - ox, y - oy, z - oz
             pc.append((a0 * dx + a1 * dy + a2 * dz, b0 * dx + b1 * dy + b2 * dz,
                        c0 * dx + c1 * dy + c2 * dz))
@@ -202,18 +206,20 @@ class _Painter:
         cv2.fillConvexPoly(self.canvas, pts, int(shade), cv2.LINE_8, SUBPIXEL_BITS)
 
     def warp(self, px: np.ndarray, texture: np.ndarray) -> None:
-        """Warp a tag's 8x8 cell texture onto its outline `px` (TL, TR, BR, BL canvas pixels)."""
+        """Warp a tag's 8x8 cell texture onto its outline `px` (TL, TR, BR, BL canvas pixels),
+        straight into the canvas (pixels outside the tag stay as they are)."""
         h, w = self.canvas.shape
-        x0, y0 = (max(0, int(math.floor(v)) - 1) for v in px.min(axis=0))
-        x1 = min(w, int(math.ceil(px[:, 0].max())) + 2)
-        y1 = min(h, int(math.ceil(px[:, 1].max())) + 2)
+        pts = px.tolist()
+        xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+        x0, y0 = max(0, math.floor(min(xs)) - 1), max(0, math.floor(min(ys)) - 1)
+        x1 = min(w, math.ceil(max(xs)) + 2)
+        y1 = min(h, math.ceil(max(ys)) + 2)
         if x1 <= x0 or y1 <= y0:
             return
-        m = cv2.getPerspectiveTransform(_TEX_CORNERS, (px - (x0, y0)).astype(np.float32))
-        roi = self.canvas[y0:y1, x0:x1].copy()
-        cv2.warpPerspective(texture, m, (x1 - x0, y1 - y0), dst=roi, flags=cv2.INTER_NEAREST,
-                            borderMode=cv2.BORDER_TRANSPARENT)
-        self.canvas[y0:y1, x0:x1] = roi
+        dst = np.array([(u - x0, v - y0) for u, v in pts], np.float32)
+        m = cv2.getPerspectiveTransform(_TEX_CORNERS, dst)
+        cv2.warpPerspective(texture, m, (x1 - x0, y1 - y0), dst=self.canvas[y0:y1, x0:x1],
+                            flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_TRANSPARENT)
 
 
 def _clip_near(pc: list[tuple[float, float, float]]) -> list[tuple[float, float, float]]:
@@ -239,6 +245,11 @@ class _Item:
     xy: np.ndarray
     faces: list[tuple[np.ndarray, np.ndarray | None, int]] | None
     tags: list[Tag]
+    face_pts: list[tuple[list[list[float]], np.ndarray]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        """Each face's vertices as plain lists and its centre's x, y (drawn every frame)."""
+        self.face_pts = [(poly.tolist(), poly.mean(axis=0)[:2]) for poly, _, _ in self.faces or ()]
 
 
 def _painter_groups(arena: Arena) -> tuple[list[Tag], list[_Item]]:
