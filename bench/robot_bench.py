@@ -1,13 +1,16 @@
-"""Real-time factor of the whole emulated robot on the default scenario: tracing off/on, camera
-off, profile shipped.
+"""Real-time factor of the whole emulated robot on the default scenario: the camera on and off,
+tracing off/on, profile shipped.
 
-``python -m bench.robot_bench [SECONDS]`` prints emulated seconds per wall second for the
-default scenario (boot included) with no monitor, with the run summary's light monitor, and
-with the trace recorder; figures only.
+``python -m bench.robot_bench [SECONDS] [RUNS]`` prints emulated seconds per wall second (and per
+CPU second of this process, which a loaded machine disturbs less) for the default scenario (boot
+included): first the seed build with the camera on (the scenario's {"camera":"on"} at 4 s) and
+off, the median of RUNS runs (default 3) each; then the monitors (none, the run summary's light
+monitor, the trace recorder) and the shipped profile, best of 2; figures only.
 """
 
 from __future__ import annotations
 
+import statistics
 import sys
 import time
 from collections.abc import Callable
@@ -26,41 +29,66 @@ def camera_off() -> Any:
                                       if "camera" not in str(getattr(e.command, "text", ""))))
 
 
-def measure(seconds: float, monitors: Callable[[], list[Any]], **build: Any) -> float:
-    """Emulated seconds per wall second for one run of ``seconds`` virtual seconds."""
+def timed(seconds: float, monitors: Callable[[], list[Any]],
+          **build: Any) -> tuple[float, float]:
+    """Emulated seconds per wall second and per CPU second for one run of ``seconds``."""
     mons = monitors()
     robot = build_robot(monitors=mons, **build)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     robot.run(until_ms=seconds * 1000)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     robot.close()
     for m in mons:
         if hasattr(m, "close"):
             m.close()
-    return seconds / wall
+    return seconds / wall, seconds / max(cpu, 1e-9)
+
+
+def measure(seconds: float, monitors: Callable[[], list[Any]], **build: Any) -> float:
+    """Emulated seconds per wall second for one run of ``seconds`` virtual seconds."""
+    return timed(seconds, monitors, **build)[0]
+
+
+def camera_figures(seconds: float, runs: int = 3) -> dict[str, tuple[float, float]]:
+    """Median (wall, CPU) real-time factors of the seed build, camera on and camera off; the
+    runs alternate so that a change in the machine's load hits both alike."""
+    got: dict[str, list[tuple[float, float]]] = {"camera on": [], "camera off": []}
+    for _ in range(runs):
+        got["camera on"].append(timed(seconds, lambda: []))
+        got["camera off"].append(timed(seconds, lambda: [], scenario=camera_off()))
+    return {name: (statistics.median(w for w, _ in rs), statistics.median(c for _, c in rs))
+            for name, rs in got.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     seconds = float(argv[0]) if argv else 16.0
+    runs = int(argv[1]) if len(argv) > 1 else 3
+    if seconds <= 0 or runs < 1:
+        print("usage: robot_bench [SECONDS > 0] [RUNS >= 1]", file=sys.stderr)
+        return 2
     from emu.trace import Recorder
 
+    cam = camera_figures(seconds, runs)
+    print(f"default scenario, seed profile, {seconds:g} s virtual per run (boot included), "
+          f"median of {runs}:")
+    for name, (wall, cpu) in cam.items():
+        print(f"  {name:20s} {wall:7.1f}x real time ({cpu:.1f}x per CPU second)")
+    (w_on, c_on), (w_off, c_off) = cam["camera on"], cam["camera off"]
+    print(f"  the camera costs {w_off / w_on:.2f}x the wall time of camera off "
+          f"({c_off / c_on:.2f}x in CPU time)")
     rows = (("tracing off", lambda: []),
             ("run summary monitor", lambda: [RunSummary()]),
             ("trace recorder on", lambda: [Recorder()]))
     best = {name: max(measure(seconds, mk) for _ in range(2)) for name, mk in rows}
-    print(f"default scenario, {seconds:.0f} s virtual per run (boot included), best of 2:")
+    print("monitors (seed, camera on), best of 2:")
     for name, rtf in best.items():
         print(f"  {name:20s} {rtf:7.1f}x real time")
     off = best["tracing off"]
     print(f"  recording cost: {off / best['trace recorder on']:.2f}x the wall time of tracing off")
-    flows = (("seed, camera off", {"scenario": camera_off()}),
-             ("shipped, camera on", {"profile": "shipped"}))
-    print("profiles and the camera (tracing off; the rows above are seed with the camera on):")
-    for name, kw in flows:
-        rtf = max(measure(seconds, lambda: [], **kw) for _ in range(2))
-        print(f"  {name:20s} {rtf:7.1f}x real time ({off / rtf:.2f}x the wall time of "
-              f"seed with the camera on)")
+    rtf = max(measure(seconds, lambda: [], profile="shipped") for _ in range(2))
+    print(f"  {'shipped, camera on':20s} {rtf:7.1f}x real time ({off / rtf:.2f}x the wall time "
+          f"of seed with the camera on)")
     return 0
 
 
