@@ -6,6 +6,10 @@ stored under ``tagMux_``), `tick` in loopTask every ~2 ms: the tag intake, then 
 (forward 0.35 for 400 ms and back, +0.35 rotation to 45 degrees or 5 s and back, lateral 0.35
 for 300 ms and back, 600 ms settles), the fit, kinematics.cfg and the `calib_status` texts.
 The phase and its timers are plain data written by loopTask and async_tcp (H6): instrumented.
+async_tcp (priority 10) can preempt a tick after it read the phase: a cancel stops the motors
+and sets IDLE, then the resumed tick acts on the phase it read (a move command, or the next
+phase). Fix h6 (with WiFiService's guard): trigger, cancel and tick serialise on a mutex, so a
+cancel lands between two ticks, never inside one.
 """
 
 from __future__ import annotations
@@ -15,11 +19,20 @@ from dataclasses import dataclass
 from typing import Any
 
 from emu.arduino import Serial, millis
-from emu.freertos import portENTER_CRITICAL, portEXIT_CRITICAL, portMUX_TYPE
+from emu.freertos import (
+    portENTER_CRITICAL,
+    portEXIT_CRITICAL,
+    portMAX_DELAY,
+    portMUX_TYPE,
+    xSemaphoreCreateMutex,
+    xSemaphoreGive,
+    xSemaphoreTake,
+)
 from emu.shared import Shared, shared_field
 from services.config.kinematics_cfg import load_kinematics, save_kinematics
 from services.core.kinematic_model import KinematicModel
 from services.costs import cost
+from services.fixes import FAITHFUL, FirmwareFixes
 from services.net.ws_text import CalibStatus
 
 K_POWER = 0.35
@@ -82,7 +95,9 @@ class CalibService:
     phase_ = shared_field(IDLE, name="CalibService.phase_")
     phase_start_ = shared_field(0, name="CalibService.phaseStart_")
 
-    def __init__(self) -> None:
+    def __init__(self, fixes: FirmwareFixes = FAITHFUL) -> None:
+        self.fixes = fixes
+        self.step_mutex_: Any = None  # fix h6 only: the firmware has no such lock
         self.motion: Any = None
         self.bus: Any = None
         self.ws: Any = None
@@ -107,6 +122,18 @@ class CalibService:
     def begin(self, motion: Any, bus: Any, ws: Any, fs: Any) -> None:
         """Store the collaborators (and the LittleFS the firmware reaches globally)."""
         self.motion, self.bus, self.ws, self.fs = motion, bus, ws, fs
+        if self.fixes.h6 and self.step_mutex_ is None:
+            self.step_mutex_ = xSemaphoreCreateMutex()
+
+    def _serialised(self, step: Any) -> None:
+        """Fix h6: run ``step`` holding the mutex that trigger, cancel and tick share."""
+        if self.step_mutex_ is None:
+            self.step_mutex_ = xSemaphoreCreateMutex()
+        xSemaphoreTake(self.step_mutex_, portMAX_DELAY)
+        try:
+            step()
+        finally:
+            xSemaphoreGive(self.step_mutex_)
 
     def load_from_flash(self) -> bool:
         """Parse /config/kinematics.cfg; returns the calibrated flag."""
@@ -124,6 +151,12 @@ class CalibService:
 
     def trigger(self) -> None:
         """Start a calibration (ignored while one runs)."""
+        if self.fixes.h6:
+            self._serialised(self._trigger)
+        else:
+            self._trigger()
+
+    def _trigger(self) -> None:
         if self.is_running():
             return
         Serial.println("[Calib] started — place robot ~300mm in front of AprilTag")
@@ -132,6 +165,12 @@ class CalibService:
 
     def cancel(self) -> None:
         """Stop a running calibration: motors zero, phase IDLE, idle status."""
+        if self.fixes.h6:
+            self._serialised(self._cancel)
+        else:
+            self._cancel()
+
+    def _cancel(self) -> None:
         if not self.is_running():
             return
         self.motion.set_command_vec(0.0, 0.0, 0.0)
@@ -196,6 +235,12 @@ class CalibService:
     # ---- tick (loopTask) ------------------------------------------------------------------
     def tick(self) -> None:
         """One state-machine step (main.cpp:1119)."""
+        if self.fixes.h6:
+            self._serialised(self._tick)
+        else:
+            self._tick()
+
+    def _tick(self) -> None:
         now = millis()
         portENTER_CRITICAL(self.tag_mux_)
         tag = self.pending_.get()

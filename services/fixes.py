@@ -94,15 +94,37 @@ FIXES: dict[str, FixInfo] = {
     "h6": FixInfo(
         "H6",
         "WiFiService::startWithTelemetry replaces main.cpp's vector callback with one without "
-        "the calibration check, so host vectors override calibration moves",
-        "WiFiService's vector callback refuses vectors while calibration runs, as main.cpp's",
-        "services/wifi_service.py"),
+        "the calibration check, so host vectors override calibration moves; and a cancel in "
+        "async_tcp can preempt CalibService::tick after its phase read, which then acts on the "
+        "stale phase (a move after the cancel)",
+        "WiFiService's vector callback refuses vectors while calibration runs, as main.cpp's; "
+        "trigger, cancel and tick serialise on a mutex",
+        "services/wifi_service.py, services/calib_service.py"),
     "h7": FixInfo(
         "H7",
         "CameraService::resume never checks whether the camera already runs: a second "
         "{\"camera\":\"on\"} runs esp_camera_init on a live driver",
         "resume leaves a running camera alone (only the pause request is cleared)",
         "services/camera_service.py"),
+    "h8": FixInfo(
+        "H8",
+        "AsyncWebSocket's client list is appended on connect (async_tcp), erased by "
+        "cleanupClients (async_tcp on connect, loopTask and net_tx through WebWS::poll, whose "
+        "5 s timer is one function-local static) and iterated by count/textAll/binaryAll "
+        "(net_tx, cam, loopTask, async_tcp) with no lock; binary sends are serialised only "
+        "with each other by sendMtx_ and text sends take no lock at all",
+        "WebWS takes a client-list mutex around every use of the list: the connect's append "
+        "and cleanup, poll (its timer too), count() and the textAll/binaryAll iterations (a "
+        "binary send takes it inside sendMtx_, so the order is always sendMtx_ -> list)",
+        "services/net/web_ws.py"),
+    "h15": FixInfo(
+        "H15",
+        "WebWS's five std::function callbacks are assigned by loopTask in setup after the "
+        "server already accepts clients (main.cpp:747-792, WiFiService.cpp:124-132), while "
+        "async_tcp may be invoking them",
+        "WebWS assigns each callback under a callback mutex, and async_tcp copies the callback "
+        "under the same mutex before calling the copy",
+        "services/net/web_ws.py"),
 }
 """The fix options as data: name -> hazard, problem, change, files."""
 
@@ -127,6 +149,8 @@ class FirmwareFixes:
     h6: bool = _opt("h6")
     h7: bool = _opt("h7")
     h24: bool = _opt("h24")
+    h8: bool = _opt("h8")
+    h15: bool = _opt("h15")
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
