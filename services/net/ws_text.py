@@ -125,7 +125,8 @@ def _actuator_value(text: str, key: str, integer: bool) -> float | int | None:
     return int(scan_long(text, i).value) if integer else float(scan_float(text, i).value)
 
 
-def _settings(text: str) -> TextSettings:
+def parse_settings(text: str) -> TextSettings:
+    """The two motion booleans and the actuator keys (ActuatorService::handleWsText's parse)."""
     r, g, b = (_actuator_value(text, c, True) for c in "rgb")
     led = (int(r), int(g), int(b)) if r is not None and g is not None and b is not None else None
     servo1 = _actuator_value(text, "servo1", False)
@@ -159,7 +160,7 @@ def parse_text_command(text: str) -> TextCommand | Rejected:
         if '"cv"' in text:
             consumer = next((c for c in CV_CONSUMERS if f'"{c}"' in text), None)
         return TextCamera(power, consumer)
-    settings = _settings(text)
+    settings = parse_settings(text)
     if settings == TextSettings():
         return Rejected(RejectReason.UNRECOGNISED_TEXT, "no known key in text")
     return settings
