@@ -2,8 +2,9 @@
 
 ``build_robot(scenario)`` wires everything as on the real board and returns a :class:`Robot`;
 ``robot.run(until_ms)`` runs it. The scenario's host commands arrive as WebSocket frames at their
-times (from host client 1, which connects when the robot's web server starts) and its faults are
-armed on the bus.
+times (from host client 1, which connects when the robot's web server starts), its ``espnow``
+entries as frames of a host dongle on the ESP-NOW air (``k.hw["espnow"]``), its ``serial``
+entries as lines on the USB serial input, and its faults are armed on the bus.
 """
 
 from __future__ import annotations
@@ -24,10 +25,14 @@ from devices.ov2640 import OV2640
 from devices.pca9685 import PCA9685
 from devices.tb6612 import TB6612
 from devices.vl53l5cx import VL53L5CX
+from emu.arduino import feed_serial
 from emu.choice import Strategy
+from emu.espnow_air import EspNowAir
 from emu.hwcdc import HWCDC
 from emu.kernel import Kernel
 from emu.net import NetEndpoint
+from robot.actuator_board import inject_midi, wire_actuators
+from robot.espnow_dongle import Dongle
 from services.config.robot_config import ROBOT_CONFIG
 from services.fixes import FirmwareFixes
 from services.net.ws_codec import encode_control, encode_vector
@@ -180,7 +185,9 @@ def build_robot(scenario: Scenario | None = None, *, seed: int | None = None,
     k.hw["faults"] = armed
     net = NetEndpoint(k)
     net.auto_connect.append(HOST_CLIENT)
-    k.hw.update({"i2c0": bus, "world": world, "net": net, "camera": OV2640(world)})
+    air = EspNowAir(k)  # the ESP-NOW air: heard by the robot only in ESP-NOW mode
+    k.hw.update({"i2c0": bus, "world": world, "net": net, "espnow": air,
+                 "camera": OV2640(world)})
     sp = scenario.serial
     k.hw["hwcdc"] = HWCDC(sp.host_attached, sp.drain_bytes_per_s, sp.tx_buffer_bytes)
     if sp.host_attached:
@@ -201,8 +208,18 @@ def build_robot(scenario: Scenario | None = None, *, seed: int | None = None,
         cfg.mkdir(parents=True)
         for f in sorted(SHIPPED_CONFIG.glob("*.cfg")):
             shutil.copyfile(f, cfg / f.name)
+    dongle = k.hw["espnow_dongle"] = Dongle(air, lambda: k.locals.get("firmware"))
+    midi = wire_actuators(k)  # LEDC, RMT, the WS2812 on GPIO4, the AppleMIDI host
     for i, entry in enumerate(scenario.timeline):
-        net.inject(host_frame(entry.command, i + 1), HOST_CLIENT, at_ms=entry.t_ms)
+        kind = entry.command.kind
+        if kind == "espnow":  # a host dongle's frame, built at its time
+            dongle.schedule(entry.command, entry.t_ms)
+        elif kind == "midi":  # a host's message on the AppleMIDI session
+            inject_midi(midi, entry.command, entry.t_ms)
+        elif kind == "serial":  # a line typed into the USB serial shell
+            feed_serial(k, entry.command.text + "\n", at_ms=entry.t_ms)
+        else:
+            net.inject(host_frame(entry.command, i + 1), HOST_CLIENT, at_ms=entry.t_ms)
     app = make_app(fixes, str(fs_root), profile=prof.name)
     return Robot(k, world, bus, bmi, tof, pca, motors, net, scenario, fixes, fs_root, app,
                  temp, prof.name)

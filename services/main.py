@@ -76,6 +76,7 @@ from services.fixes import FAITHFUL, FirmwareFixes
 from services.lidar_projector import LidarProjector
 from services.lidar_service import LidarService
 from services.motion_service import MotionService
+from services.net.espnow_service import EspNowService
 from services.net.web_ws import WebWS
 from services.net.ws_codec import (
     TextCalibrate,
@@ -237,6 +238,7 @@ class Firmware:
         self.apriltag = AprilTagService()
         self.cv_inert: dict[str, InertConsumer] = {}
         self.calib = CalibService()
+        self.espnow = EspNowService()
         self.sleep_entry_in_progress: Shared[bool] = Shared("g_sleepEntryInProgress", False)
         self.net_ok = False
         self.espnow_mode = False
@@ -302,14 +304,35 @@ class Firmware:
             self.pose_svc.apply_arena_layout(a.width_mm, a.height_mm, a.tag_center_from_corner_mm)
             self.pose_svc.begin(self.pose, self.motion, None, self.lidar, self.odom)
         if s.espnow_enabled:
-            # EspNowService, TinyML and AprilTag are not ported here: their lines are absent
-            self.espnow_mode = True
-            Serial.println("[BugBot] ESP-NOW mode: WiFi/AP/WS/HTTP/mDNS/MIDI/UDP all DISABLED")
-            self.chime.play(CHIME_STARTUP)
+            self.setup_espnow()
             self.setup_done_ms = millis()
             return
         self.setup_wifi()
         self.setup_done_ms = millis()
+
+    def setup_espnow(self) -> None:
+        """The ESP-NOW branch of setup (main.cpp:653-687): no IP services at all.
+
+        ScriptService and its shims, and TinyML/Blob/Contour/Face, are not ported (absent)."""
+        self.espnow_mode = True
+        Serial.println("[BugBot] ESP-NOW mode: WiFi/AP/WS/HTTP/mDNS/MIDI/UDP all DISABLED")
+        s = self.runtime_cfg.system
+        self.espnow.wire(self.motion, self.lidar, self.pose, self.power,
+                         getattr(self, "actuators", None), self.sleep_entry_in_progress.get)
+        if not self.espnow.begin(s.device_id, s.pairing_key, s.espnow_channel):
+            Serial.println("[BugBot] ESP-NOW bring-up FAILED")
+        self.apriltag.begin(self.ws, TAG_SIZE_MM, CAMERA_FOV_H_DEG)
+        if self.camera.start():
+            self.camera.set_consumer(self.apriltag)  # not suspended: detects from ~0.6 s
+        else:
+            Serial.println("[BugBot] Camera service failed to start (ESP-NOW mode)")
+        self.apriltag.set_callback(self.on_tags_espnow)
+        self.chime.play(CHIME_STARTUP)
+
+    def on_tags_espnow(self, n: int, hits: list[Any]) -> None:
+        """ESP-NOW mode's tag callback (main.cpp:680-683): per-tag chirps (no script cache)."""
+        for h in hits[:n]:
+            self.chime.notify_tag_id(h.id)
 
     def minimal_sleep_boot(self) -> None:
         """The boot after a sleep request (main.cpp:300-309): it always aborts (H20)."""
@@ -545,6 +568,7 @@ class Firmware:
         cfg = self.runtime_cfg
         sleeping = self.sleep_entry_in_progress.get()
         if self.espnow_mode or cfg.system.espnow_enabled:
+            self.espnow.tick()
             if not self.power.system_enabled():
                 self.power.set_system_enabled(True)
                 self.motion.signal_power_restored()

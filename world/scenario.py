@@ -26,7 +26,12 @@ DRIVE_DIRS: dict[str, int] = {
 }
 FAULT_DEVICES = ("bus", "bmi270", "vl53l5cx", "pca9685")
 FAULT_KINDS = ("addr_nack", "data_nack", "timeout", "sda_stuck", "corrupt", "power_loss")
-COMMANDS = ("vector", "control", "text")
+COMMANDS = ("vector", "control", "text", "espnow", "serial")
+# ESP-NOW frames a host dongle sends (protocol-ws.md section 6) and the COMMAND sub-types
+ESPNOW_MSGS = ("probe", "blink", "claim", "command", "heartbeat", "release")
+ESPNOW_SUBS = ("drive", "drive_vec", "stop", "led", "servo", "buzzer", "read", "photo")
+ESPNOW_SENSORS = ("distance", "heading", "pose", "battery")
+DEFAULT_DONGLE_MAC = "02b0660000a1"  # a locally administered MAC for the emulated dongle
 
 
 class ScenarioError(ValueError):
@@ -223,7 +228,32 @@ class TextCommand:
     kind: ClassVar[str] = "text"
 
 
-Command = VectorCommand | ControlCommand | TextCommand
+@dataclass(frozen=True)
+class EspNowMessage:
+    """An ESP-NOW frame from a host dongle (protocol-ws.md section 6).
+
+    ``device_id``/``pairing_key`` None: the robot's own, as a host provisioned from its
+    ``ESPNOW_INIT`` line has them; ``args`` are the COMMAND sub-type's arguments.
+    """
+
+    msg: str
+    sub: str | None = None
+    args: tuple[float | int, ...] = ()
+    mac: str = DEFAULT_DONGLE_MAC
+    device_id: str | None = None
+    pairing_key: str | None = None
+    kind: ClassVar[str] = "espnow"
+
+
+@dataclass(frozen=True)
+class SerialCommand:
+    """A line typed into the robot's USB serial shell (a newline ends it)."""
+
+    text: str
+    kind: ClassVar[str] = "serial"
+
+
+Command = VectorCommand | ControlCommand | TextCommand | EspNowMessage | SerialCommand
 
 
 class _AtTime:
@@ -427,8 +457,21 @@ TIMELINE_FIELDS = (
     _f("long", 0.0, ge=-1, le=1), _f("lat", 0.0, ge=-1, le=1), _f("rot", 0.0, ge=-1, le=1),
     Field("dir", "dir", None), _f("speed", None, ge=-1, le=1),
     Field("text", "str", None, max_len=MAX_TEXT),
+    Field("msg", "str", None, choices=ESPNOW_MSGS), Field("sub", "str", None, choices=ESPNOW_SUBS),
+    _i("r", 0, ge=0, le=255), _i("g", 0, ge=0, le=255), _i("b", 0, ge=0, le=255),
+    _i("servo", 0, ge=0, le=255), _f("angle", 90.0, ge=-1000, le=1000),
+    _i("freq_hz", 0, ge=0, le=65535), Field("sensor", "str", None, choices=ESPNOW_SENSORS),
+    Field("mac", "str", DEFAULT_DONGLE_MAC, max_len=17),
+    Field("device_id", "str", None, max_len=16), Field("pairing_key", "str", None, max_len=16),
 )
-COMMAND_KEYS = {"vector": ("long", "lat", "rot"), "control": ("dir", "speed"), "text": ("text",)}
+ESPNOW_KEYS = ("msg", "sub", "dir", "speed", "long", "lat", "rot", "r", "g", "b", "servo",
+               "angle", "freq_hz", "sensor", "mac", "device_id", "pairing_key")
+COMMAND_KEYS = {"vector": ("long", "lat", "rot"), "control": ("dir", "speed"), "text": ("text",),
+                "espnow": ESPNOW_KEYS, "serial": ("text",)}
+ESPNOW_SUB_KEYS = {"drive": ("dir", "speed"), "drive_vec": ("long", "lat", "rot"), "stop": (),
+                   "led": ("r", "g", "b"), "servo": ("servo", "angle"), "buzzer": ("freq_hz",),
+                   "read": ("sensor",), "photo": ()}
+"""The argument keys of each ESP-NOW COMMAND sub-type (the others are not used by it)."""
 FAULT_FIELDS = (
     _f("t_ms", ge=0, le=MAX_DURATION_MS), Field("device", "str", choices=FAULT_DEVICES),
     Field("kind", "str", choices=FAULT_KINDS), _f("duration_ms", None, ge=0, le=MAX_DURATION_MS),
@@ -704,12 +747,56 @@ def _timeline(r: _Reader, raw: Any, duration_ms: float) -> tuple[TimelineEntry, 
             if v["speed"] is None and v["dir"] != 0:
                 r.fail(path + ("speed",), _REQUIRED, "required for cmd 'control' (except Stop)")
             command = ControlCommand(v["dir"], v["speed"] or 0.0)
+        elif cmd == "espnow":
+            command = _espnow(r, path, item, v)
         else:
             if v["text"] is None:
-                r.fail(path + ("text",), _REQUIRED, "required for cmd 'text'")
-            command = TextCommand(v["text"])
+                r.fail(path + ("text",), _REQUIRED, f"required for cmd '{cmd}'")
+            command = TextCommand(v["text"]) if cmd == "text" else SerialCommand(v["text"])
         entries.append(TimelineEntry(v["t_ms"], command))
     return tuple(entries)
+
+
+def _espnow(r: _Reader, path: Path, item: dict[str, Any], v: dict[str, Any]) -> EspNowMessage:
+    """One ``cmd = "espnow"`` entry: msg, the COMMAND sub-type and its keys, MAC, id and key."""
+    msg, sub = v["msg"], v["sub"]
+    if msg is None:
+        r.fail(path + ("msg",), _REQUIRED, "required for cmd 'espnow'")
+    if msg != "command" and sub is not None:
+        r.fail(path + ("sub",), sub, f"not used by msg '{msg}' (only by 'command')")
+    if msg == "command" and sub is None:
+        r.fail(path + ("sub",), _REQUIRED, "required for msg 'command'")
+    used = ESPNOW_SUB_KEYS.get(sub or "", ())
+    for key in (k for keys in ESPNOW_SUB_KEYS.values() for k in keys):
+        if key not in used and key in item:
+            r.fail(path + (key,), item[key], f"not used by msg '{msg}'"
+                   + (f" sub '{sub}'" if sub else ""))
+    for key in ("mac", "device_id", "pairing_key"):
+        text = v[key]
+        digits = 12 if key == "mac" else 16
+        hexpart = text.replace(":", "") if key == "mac" and text is not None else text
+        if text is not None and (len(hexpart) != digits
+                                 or any(c not in "0123456789abcdefABCDEF" for c in hexpart)):
+            r.fail(path + (key,), text, f"must be {digits} hex digits")
+    args: tuple[float | int, ...] = ()
+    if sub == "drive":
+        if v["dir"] is None:
+            r.fail(path + ("dir",), _REQUIRED, "required for sub 'drive'")
+        args = (v["dir"], v["speed"] or 0.0)
+    elif sub == "drive_vec":
+        args = (v["long"], v["lat"], v["rot"])
+    elif sub == "led":
+        args = (v["r"], v["g"], v["b"])
+    elif sub == "servo":
+        args = (v["servo"], v["angle"])
+    elif sub == "buzzer":
+        args = (v["freq_hz"],)
+    elif sub == "read":
+        if v["sensor"] is None:
+            r.fail(path + ("sensor",), _REQUIRED, "required for sub 'read'")
+        args = (ESPNOW_SENSORS.index(v["sensor"]) + 1,)
+    return EspNowMessage(msg, sub, args, v["mac"].replace(":", "").lower(), v["device_id"],
+                         v["pairing_key"])
 
 
 def _faults(r: _Reader, raw: Any, duration_ms: float) -> tuple[FaultSpec, ...]:
