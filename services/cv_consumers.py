@@ -1,12 +1,11 @@
-"""The CV consumers other than AprilTag, as far as they are ported: selection and activation.
+"""The CV consumers other than AprilTag: selection, activation, and the inert ones.
 
-svc-vision.md section 6. BlobService, ContourService, TinyMLService and FaceDetectService are
-not ported as image processing. What a host can observe is ported: selecting one of them stops
-AprilTag output (it becomes the camera consumer; face switches the camera to RGB565 and back);
-TinyML without the model file (the shipped state) logs and stays inert, FaceDetect without its
-model files ignores every frame after turning exposure/gain automation on. Blob and Contour take
-their frames with no results and without their CPU time (their results only fill on-robot script
-caches in Wi-Fi mode).
+svc-vision.md section 6. `make_consumer(name)` gives the consumer a `{"cv": name}` selects.
+Blob and Contour do their image work (services/cv_blob_contour.py). TinyMLService and
+FaceDetectService are ported in their shipped state only: selecting one stops AprilTag output
+(it becomes the camera consumer; face switches the camera to RGB565 and back); TinyML without
+the model file logs and stays inert, FaceDetect without its model files ignores every frame
+after turning exposure/gain automation on.
 """
 
 from __future__ import annotations
@@ -15,14 +14,26 @@ from typing import Any
 
 from emu.arduino import Serial
 from emu.esp_camera import esp_camera_sensor_get
+from services.cv_blob_contour import BlobService, ContourService
 
 MODES = {"blob": ("GRAYSCALE", "QQVGA"), "contour": ("GRAYSCALE", "QQVGA"),
          "tinyml": ("GRAYSCALE", "QQVGA"), "face": ("RGB565", "QQVGA")}
 CV_NAMES = ("apriltag", "blob", "contour", "tinyml", "face", "none")
 
 
+def make_consumer(name: str) -> Any:
+    """The consumer object for a `{"cv": name}` other than apriltag and none."""
+    if name == "blob":
+        return BlobService()
+    if name == "contour":
+        return ContourService()
+    return InertConsumer(name)
+
+
 class InertConsumer:
-    """A consumer whose per-frame work is not ported (see the module docstring)."""
+    """TinyML or FaceDetect in their shipped state, without models (see the module docstring);
+    for blob or contour it takes the frames without processing (make_consumer gives the real
+    ones)."""
 
     def __init__(self, name: str) -> None:
         if name not in MODES:
