@@ -6,9 +6,9 @@ request waits (protocol-ws.md section 4). Routes: ``/camera.jpg`` and ``/mjpeg``
 ignored), OPTIONS on both 204, another method on them 405, any other path 404 with ESP-IDF's
 default texts. A request arrives as a host input at its virtual time; the client leaving is an
 input too, after which a stream's next send fails and the handler ends, as a failed
-``httpd_resp_send_chunk`` ends it on the robot. The task is created at the first port-81
-request of a boot (the robot creates it in ``CameraAPI_begin``; an idle server task changes
-nothing else) and only while the firmware's server runs.
+``httpd_resp_send_chunk`` ends it on the robot. The task is created when the firmware starts
+the server (``CameraAPI_begin`` calls the ``httpd_start`` hook this class puts in ``k.hw``),
+at boot as on the robot (main.cpp:811), and takes requests only while that server runs.
 """
 
 from __future__ import annotations
@@ -70,21 +70,27 @@ class CameraHttpd:
         self._boot = -1
         self._queue: Any = None
         self._api: Any = None
+        k.hw["httpd_start"] = self.start  # CameraAPI_begin calls it (httpd_start)
+
+    def start(self, api: Any) -> None:
+        """Kernel context, from CameraAPI_begin: httpd_start creates the server task."""
+        if self._boot == self.k.boot_count and self._api is api:
+            return
+        self._boot = self.k.boot_count
+        self._api = api
+        self._queue = xQueueCreate(BACKLOG, 0)
+        self._queue.name = "httpd requests"
+        self.k.create_task(self._httpd, "httpd", HTTPD_STACK, None, HTTPD_PRIO, None,
+                           site="esp_http_server")
 
     def arrive(self, req: CameraRequest) -> None:
         """Kernel context: a request reaches the chip's port 81."""
         fw = self.firmware()
         api = getattr(fw, "camera_api", None)
-        if api is None or not api.running:
+        if api is None or not api.running or self._api is not api \
+                or self._boot != self.k.boot_count:
             self.host.refused(req.req_id)
             return
-        if self._boot != self.k.boot_count or self._api is not api:
-            self._boot = self.k.boot_count
-            self._api = api
-            self._queue = xQueueCreate(BACKLOG, 0)
-            self._queue.name = "httpd requests"
-            self.k.create_task(self._httpd, "httpd", HTTPD_STACK, None, HTTPD_PRIO, None,
-                               site="esp_http_server")
         if not xQueueSendFromISR(self._queue, req):
             self.host.refused(req.req_id)  # every socket busy: the connection is not accepted
 

@@ -4,7 +4,11 @@
 the firmware's port-80 routes (``robot.http_routes``) handle in the same ``async_tcp`` task as
 the WebSocket events; a connection the chip cannot accept (no server in this boot) is refused
 through ``on_refused``; after a reboot the old boot's clients are gone, so their late events are
-dropped, as the TCP stack of a restarted chip would.
+dropped, as the TCP stack of a restarted chip would. A frame piece a live host posts as a dict
+(final, opcode, index, len, body: a frame split across TCP segments, a fragment or a
+continuation) reaches WebWS as a ``WsPiece``. When the firmware closes a client (the 9th
+connection closes the oldest) ``on_close`` closes its socket; the socket's end comes back as the
+client's disconnect, as the host's answer to the close does on the robot.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from typing import Any
 
 from emu.kernel import Kernel
 from emu.net import NetEndpoint
+from services.net.web_ws import WsPiece
 
 INBOX_KEEP = 2000  # entries of inbox_log kept (a live session posts inputs for hours)
 #: event kinds a live host posts to async_tcp (the base kinds plus port-80 HTTP requests)
@@ -43,6 +48,7 @@ class LiveNet(NetEndpoint):
         self.http_handler = http_handler
         self.on_refused: Callable[[str, int, Any], None] | None = None
         self.on_reboot: Callable[[int], None] | None = None
+        self.on_close: Callable[[int], None] | None = None
         self.boot_of: dict[int, int] = {}
         self.stale_dropped = 0
 
@@ -66,11 +72,21 @@ class LiveNet(NetEndpoint):
         elif self.boot_of.get(client) != k.boot_count:
             self.stale_dropped += 1  # a client of an earlier boot: its connection died
             return
+        if kind == "data" and isinstance(data, dict):
+            data = WsPiece.from_host(data)
         super()._arrive(kind, client, data)
         if len(self.inbox_log) > 2 * INBOX_KEEP:
             del self.inbox_log[:-INBOX_KEEP]
         if kind == "disconnect":
             self.boot_of.pop(client, None)
+
+    def close_client(self, client: int) -> None:
+        """The firmware closes ``client``: nothing more is sent to it and its socket is closed;
+        its disconnect comes from the host when the socket has ended (a recorded input)."""
+        if client in self.clients:
+            self.clients.discard(client)
+            if self.on_close is not None:
+                self.on_close(client)
 
     def start_server(self, handler: Callable[[str, int, Any], None]) -> None:
         """The firmware starts its port-80 server: route HTTP events to the port's handlers."""

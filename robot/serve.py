@@ -7,7 +7,11 @@ server (requests go to the emulated ``httpd`` task) and, if asked, the debug por
 ``/status``). The robot runs in slices between socket events; each input is posted at its
 virtual arrival time and, with ``record``, written to a session file. What the firmware sends
 goes out as it is produced, through a bounded per-client queue (32 messages, as
-ESPAsyncWebServer's; a client whose queue overflows is closed, as the library does).
+ESPAsyncWebServer's; a client whose queue overflows is closed, as the library does). A
+socket's bytes reach the firmware as the library sees them, piece by piece per received chunk
+(``robot.ws_frames``), so fragments, continuations and frames split across TCP segments get
+the firmware's treatment; aiohttp still answers pings and closes. A client the firmware closes
+(the oldest, when a ninth connects) gets a close frame.
 ``run_forever`` runs until stopped (SIGINT/SIGTERM in the CLI) or ``duration_ns``;
 :meth:`start_in_thread` runs it on a thread of its own, for tests and scripts. One robot runs
 at a time in a process (the kernel's current-kernel slot is process-wide).
@@ -23,13 +27,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from aiohttp import WSMsgType, web
+from aiohttp import web
 
 from emu.net import Sent
 from robot.http_routes import HttpReply
 from robot.live_robot import HostInput, HostSink, RobotHost, RunConfig
 from robot.pacing import Pacer
 from robot.session import SessionWriter
+from robot.ws_frames import FrameTap, host_event
 from services.camera_api import HttpResponse
 
 WS_QUEUE = 32  # ESPAsyncWebServer's per-client message queue
@@ -44,6 +49,37 @@ class _WsClient:
     ws: web.WebSocketResponse
     queue: asyncio.Queue = field(default_factory=lambda: asyncio.Queue(WS_QUEUE))
     closing: bool = False
+
+
+class _TappedWebSocket(web.WebSocketResponse):
+    """A WebSocketResponse whose received bytes also go, chunk by chunk, to ``on_chunk``."""
+
+    def __init__(self, on_chunk: Callable[[bytes], None], **kw: Any) -> None:
+        super().__init__(**kw)
+        self._on_chunk = on_chunk
+
+    def _post_start(self, request: Any, protocol: Any, writer: Any) -> None:
+        proto = request.protocol
+        tail, proto._message_tail = proto._message_tail, b""  # bytes sent with the upgrade
+        super()._post_start(request, protocol, writer)
+        proto._payload_parser = _Tap(proto._payload_parser, self._on_chunk)
+        if tail:
+            proto._payload_parser.feed_data(tail)
+
+
+class _Tap:
+    """aiohttp's WebSocket parser, with every received chunk shown to a callback first."""
+
+    def __init__(self, inner: Any, on_chunk: Callable[[bytes], None]) -> None:
+        self.inner = inner
+        self.on_chunk = on_chunk
+
+    def feed_data(self, data: bytes) -> Any:
+        self.on_chunk(bytes(data))
+        return self.inner.feed_data(data)
+
+    def feed_eof(self) -> Any:
+        return self.inner.feed_eof()
 
 
 @dataclass
@@ -77,6 +113,7 @@ class LiveServer(HostSink):
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.pacer = Pacer(self.opt.speed)
         self.host = RobotHost(config, self, monitors or [])
+        self.host.net.on_close = self._fw_closed
         self.session = SessionWriter(self.opt.record, config) if self.opt.record else None
         self.ws_clients: dict[int, _WsClient] = {}
         self.http_waiting: dict[int, asyncio.Future] = {}
@@ -124,6 +161,10 @@ class LiveServer(HostSink):
             except asyncio.QueueFull:
                 self.overflow_closes += 1
                 self._close_ws(cid, CLOSE_OVERFLOW, b"too many messages queued")
+
+    def _fw_closed(self, client: int) -> None:
+        """The firmware closed this client (AsyncWebSocketClient::close)."""
+        self._close_ws(client, 1000, b"")
 
     def ws_refused(self, client: int) -> None:
         self._close_ws(client, 1013, b"robot not accepting connections")
@@ -185,20 +226,26 @@ class LiveServer(HostSink):
     async def _ws(self, request: web.Request) -> web.StreamResponse:
         if request.headers.get("Upgrade", "").lower() != "websocket":
             return await self._http80(request)  # not an upgrade: the other handlers decide
-        ws = web.WebSocketResponse(autoping=True, max_msg_size=WS_MAX_MSG)
-        await ws.prepare(request)
         cid = self._id("ws")
+        tap = FrameTap()
+        connected = [False]
+
+        def on_chunk(data: bytes) -> None:
+            cl = self.ws_clients.get(cid)
+            if not connected[0] or cl is None or cl.closing:
+                return
+            for piece in tap.feed(data):
+                self.post("data", cid, host_event(piece))
+        ws = _TappedWebSocket(on_chunk, autoping=True, max_msg_size=WS_MAX_MSG)
         c = self.ws_clients[cid] = _WsClient(ws)
+        await ws.prepare(request)
         self.post("connect", cid)
+        connected[0] = True
         writer = asyncio.ensure_future(self._ws_writer(c))
         try:
-            async for msg in ws:
-                if c.closing:
+            async for _msg in ws:  # data reaches the robot through the tap; this runs the
+                if c.closing:      # library's side: pings, the close handshake, errors
                     break
-                if msg.type == WSMsgType.TEXT:
-                    self.post("data", cid, msg.data)
-                elif msg.type == WSMsgType.BINARY:
-                    self.post("data", cid, bytes(msg.data))
         finally:
             writer.cancel()
             self.ws_clients.pop(cid, None)

@@ -1,13 +1,15 @@
 """CameraAPI: the port-81 camera HTTP handlers as plain functions a host-side server can call.
 
 protocol-ws.md section 4 and svc-vision.md section 4 (CameraAPI.cpp). The esp_http_server task
-itself is transport and belongs to the host side; these are the routes' bodies, to be run in the
-emulated `httpd` task (no affinity, priority 5, 8192-byte stack: `HTTPD_*` below). `/camera.jpg`
-grabs the newest frame with no lock against `cam`, encodes it (quality 12) and answers 200 or
-500. `/mjpeg` takes the stream mutex (5 s), raises the global streaming flag (which pauses the
-capture loop), waits 150 ms and then loops: grab (none: 5 ms and retry, sending nothing),
-encode, send the part in <= 8192-byte pieces, pace to 33 ms; a failed send ends it, lowering the
-flag. The JPEG conversion's CPU time is the `camapi.jpeg` cost per frame.
+itself is transport and belongs to the host side, which `begin` asks to start it (the
+`httpd_start` hook in ``k.hw``, as httpd_start creates the server task at boot); these are
+the routes' bodies, to be run in the emulated `httpd` task (no affinity, priority 5,
+8192-byte stack: `HTTPD_*` below). `/camera.jpg` grabs the newest frame with no lock against
+`cam`, encodes it (quality 12) and answers 200 or 500. `/mjpeg` takes the stream mutex (5 s),
+raises the global streaming flag (which pauses the capture loop), waits 150 ms and then loops:
+grab (none: 5 ms and retry, sending nothing), encode, send the part in <= 8192-byte pieces,
+pace to 33 ms; a failed send ends it, lowering the flag. The JPEG conversion's CPU time is the
+`camapi.jpeg` cost per frame.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from emu.freertos import (
     xSemaphoreGive,
     xSemaphoreTake,
 )
+from emu.kernel import current_kernel
 from services.costs import cost
 
 PORT = 81
@@ -72,6 +75,9 @@ class CameraAPI:
             return True
         self.cam_mtx = xSemaphoreCreateMutex()
         self.running = True
+        start = current_kernel().hw.get("httpd_start")  # httpd_start: the host side's server
+        if start is not None:  # task is created now, at boot (CameraAPI.cpp:136-157)
+            start(self)
         Serial.printf("[CameraAPI] MJPEG stream on :%u/mjpeg\n", port)
         return True
 

@@ -162,4 +162,4 @@ def test_client_vanishing_mid_frame_and_malformed_flood(srv):
     assert st["ended"] is False and st["findings"] == []
     assert st["inputs"] > before["inputs"] + len(junk)
     fw_stats = srv.call(lambda: srv.host.firmware().ws.stats)
-    assert fw_stats.rx_rejected >= len(junk) - 5
+    assert fw_stats.rx_rejected + fw_stats.rx_ignored >= len(junk) - 5  # empty ones: ignored

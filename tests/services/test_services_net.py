@@ -221,7 +221,7 @@ def test_incoming_frames_run_in_async_tcp() -> None:
                      ("vector", pytest.approx((0.0, 0.0, -0.4))),
                      ("vector", pytest.approx((0.5, 0.0, -0.2)))]  # text: the vector callback
     assert {task for _, _, task, _ in n.motion.calls} == {"async_tcp"}
-    assert n.ws.stats.rx_rejected == 4
+    assert (n.ws.stats.rx_rejected, n.ws.stats.rx_ignored) == (3, 1)  # b"": len == 0, skipped
     assert ws_text == []  # a text vector never reaches the text callback
 
 
