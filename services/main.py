@@ -92,6 +92,8 @@ from services.profiles import PROFILES, FirmwareProfile, profile_of
 from services.scan_telemetry import ScanTelemetry
 from services.util.c_printf import serial_printf
 from services.util.task_util import CreateTaskPSRAM
+from services.wifi_glue import WiFiGlue
+from services.wifi_lib import WiFiLib
 from services.wifi_service import WiFiService
 
 PINS = ROBOT_CONFIG.pins
@@ -232,6 +234,8 @@ class Firmware:
         self.power = BoardPowerLib()
         self.ws = WebWS(pad_ambiguous=fixes.h24)
         self.wifi = WiFiService()
+        self.wifi_glue = WiFiGlue(WiFiLib(), self.pose, self.projector, self.lidar) \
+            if profile.legacy_udp else None
         self.chime = DroidChime()
         self.camera = CameraService(fixes)
         self.camera_api = CameraAPI(self.camera)
@@ -454,6 +458,8 @@ class Firmware:
         else:
             ok = self.wifi.start(self.ws)
         self.net_ok = ok
+        if ok and self.wifi_glue is not None and s.udp_messages_enabled:
+            self.wifi_glue.begin(ROBOT_CONFIG.udp_hz)  # seed-udp: WiFiLib's UDP tasks
         mdns_up = False
         if not ok:
             Serial.println("[BugBot] Network bring-up FAILED")

@@ -3,7 +3,8 @@
 The public firmware's main.cpp does not construct PoseService, LidarProjector or OccupancyMap
 (svc-lidar-pose.md section 0, firmware-tasks.md section 8); the seed architecture runs all five
 data flows. `seed` (the default) starts everything the seed describes; `shipped` starts exactly
-what main.cpp starts. The table is data: each profile lists what it adds.
+what main.cpp starts; `seed-udp` adds the seed's legacy UDP telemetry (WiFiLib, WiFiGlue), which
+the firmware compiles but never starts. The table is data: each profile lists what it adds.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ class FirmwareProfile:
     lidar_projector: bool
     occupancy_map: bool
     doc: str
+    legacy_udp: bool = False  # WiFiLib + WiFiGlue's UDP telemetry (udp_messages_enabled=1)
 
 
 PROFILES: dict[str, FirmwareProfile] = {p.name: p for p in (
@@ -30,6 +32,10 @@ PROFILES: dict[str, FirmwareProfile] = {p.name: p for p in (
     FirmwareProfile("shipped", False, False, False,
                     "exactly what the public main.cpp starts: no PoseService, LidarProjector "
                     "or OccupancyMap; PoseBus x/y stay 0"),
+    FirmwareProfile("seed-udp", True, True, True,
+                    "the seed plus its legacy UDP telemetry: WiFiLib's udp_rx/udp_tx tasks "
+                    "sending PosePkt/LidarPkt through WiFiGlue (when udp_messages_enabled=1)",
+                    legacy_udp=True),
 )}
 """The profiles by name."""
 

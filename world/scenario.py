@@ -394,7 +394,7 @@ MAX_NESTING = 8  # arrays or inline tables inside each other; the schema needs 1
 TOP_FIELDS = (
     Field("name", "str", None, max_len=200), _i("seed", 1, **SEED),
     _f("duration_ms", 15000.0, gt=0, le=MAX_DURATION_MS),
-    Field("profile", "str", None, choices=("seed", "shipped")),
+    Field("profile", "str", None, choices=("seed", "shipped", "seed-udp")),
 )
 TOP_TABLES = ("arena", "robot", "drive", "physics", "tof", "camera", "serial")
 TOP_ARRAYS = ("obstacles", "tags", "timeline", "faults")

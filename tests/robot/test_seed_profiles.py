@@ -13,13 +13,14 @@ from world.scenario import ScenarioError, default_scenario, parse_scenario
 
 
 def test_profiles_table_and_errors():
-    assert set(PROFILES) == {"seed", "shipped"}
+    assert set(PROFILES) == {"seed", "shipped", "seed-udp"}
+    assert PROFILES["seed-udp"].legacy_udp and not PROFILES["seed"].legacy_udp
     shipped = PROFILES["shipped"]
     assert not (shipped.pose_service or shipped.lidar_projector or shipped.occupancy_map)
     seed = PROFILES["seed"]
     assert seed.pose_service and seed.lidar_projector and seed.occupancy_map
     assert profile_of(None).name == DEFAULT_PROFILE
-    with pytest.raises(ValueError, match="unknown firmware profile 'x'; known: seed, shipped"):
+    with pytest.raises(ValueError, match="unknown firmware profile 'x'; known: seed, shipped, seed-udp"):
         profile_of("x")
 
 
@@ -36,7 +37,7 @@ def test_scenario_key_selects_and_option_overrides():
         assert r.profile == "seed"
     finally:
         r.close()
-    with pytest.raises(ScenarioError, match="must be one of seed, shipped"):
+    with pytest.raises(ScenarioError, match="must be one of seed, shipped, seed-udp"):
         parse_scenario('name = "p"\nprofile = "lab"\n')
 
 
