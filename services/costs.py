@@ -62,6 +62,9 @@ COSTS: dict[str, Cost] = {
     "net_tx.scan3d": Cost(8.0, 1, "scan3D packet build, up to 32 x 12 bytes"),
     "occmap.mark_ray": Cost(6.0, 1, "markRay: two cell conversions and a Bresenham walk of "
                             "~10-40 cells with the dirty bitmap (~1,400 cycles)"),
+    "occmap.ray_step": Cost(0.1, 0, "one markRay loop iteration past the 128 a walk across the "
+                            "grid can take (a NaN or far hit point): bounds test, two compares, "
+                            "three adds (~24 cycles)"),
     "net_tx.map_full": Cost(60.0, 5, "map packet: 33-byte header and a 4 KiB cell copy"),
     "net_tx.map_delta": Cost(30.0, 5, "delta packet: a scan of the 512-byte dirty bitmap and "
                              "one triplet per dirty cell"),
@@ -103,7 +106,7 @@ COSTS: dict[str, Cost] = {
 """Every annotated path: name -> cost."""
 
 
-def cost(name: str) -> None:
-    """Charge the CPU time of the code path ``name`` to the calling task."""
+def cost(name: str, times: int = 1) -> None:
+    """Charge the CPU time of the code path ``name`` (run ``times`` times) to the calling task."""
     c = COSTS[name]
-    cpu_us(c.us, c.jitter_us)
+    cpu_us(c.us * times, c.jitter_us)

@@ -8,11 +8,18 @@ the origin to (trunc(x) - 1600, trunc(y) - 1600) when the robot's cell leaves [8
 axis, shifting the content by whole cells (the origin itself is not snapped to the grid) and
 setting `origin_changed`. The origin starts at (0, 0). Cells and the dirty bitmap are plain
 memory, touched only by the task that owns the map (net_tx in the `seed` profile).
+
+The arithmetic is the chip's: cells come from float-to-int32 casts (TRUNC.S: a NaN is INT32_MAX,
+huge values saturate) and the walk is int32 with wrap-around. A NaN or far hit point therefore
+makes the walk billions of iterations long, as on the chip; :mod:`services.bresenham32` runs such
+walks exactly without stepping through their out-of-grid stretches, and `mark_ray` returns the
+iteration count so the caller can charge its CPU time.
 """
 
 from __future__ import annotations
 
-import math
+from services.bresenham32 import FAST_LIMIT, walk32
+from services.util.c_float import to_int32
 
 NX = 64
 NY = 64
@@ -25,8 +32,13 @@ HALF_SPAN_MM = NX * CELL_MM // 2  # 1600
 
 
 def c_trunc(v: float) -> int:
-    """C float-to-int conversion (toward zero)."""
-    return int(math.trunc(v))
+    """C `(int32_t)` of a float: toward zero, saturating, NaN -> INT32_MAX."""
+    return to_int32(v)
+
+
+def w32(v: int) -> int:
+    """An int32 result as the Xtensa's add/sub leaves it (two's complement wrap)."""
+    return ((v + 0x80000000) & 0xFFFFFFFF) - 0x80000000
 
 
 def c_div(a: int, b: int) -> int:
@@ -66,19 +78,25 @@ class OccupancyMap:
             self.cells[i] = nv
             self.dirty[i >> 3] |= 1 << (i & 7)
 
-    def mark_ray(self, rx: float, ry: float, hx: float, hy: float) -> None:
-        """Free evidence along the ray from the robot, hit evidence at its end (Bresenham)."""
+    def mark_ray(self, rx: float, ry: float, hx: float, hy: float) -> int:
+        """Free evidence along the ray from the robot, hit evidence at its end (Bresenham).
+
+        Returns the number of loop iterations the chip runs (for the caller's CPU charge).
+        """
         r, c = self.cell_of(rx, ry)
         r1, c1 = self.cell_of(hx, hy)
+        if not (-FAST_LIMIT < r < FAST_LIMIT and -FAST_LIMIT < c < FAST_LIMIT
+                and -FAST_LIMIT < r1 < FAST_LIMIT and -FAST_LIMIT < c1 < FAST_LIMIT):
+            return walk32(r, c, r1, c1, self._touch, NX, NY)
         dr, dc = abs(r1 - r), abs(c1 - c)
         sr = 1 if r1 > r else -1
         sc = 1 if c1 > c else -1
         err = dr - dc
-        for _ in range(dr + dc + 2):
+        for i in range(dr + dc + 2):
             end = r == r1 and c == c1
             self._touch(r, c, end)
             if end:
-                break
+                return i + 1
             e2 = 2 * err
             if e2 > -dc:
                 err -= dc
@@ -86,6 +104,7 @@ class OccupancyMap:
             if e2 < dr:
                 err += dr
                 c += sc
+        return dr + dc + 2
 
     def is_dirty(self, idx: int) -> bool:
         """Bit idx of the dirty bitmap."""
@@ -116,7 +135,9 @@ class OccupancyMap:
         if MARGIN <= r < NX - MARGIN and MARGIN <= c < NY - MARGIN:
             return
         nox, noy = c_trunc(x) - HALF_SPAN_MM, c_trunc(y) - HALF_SPAN_MM
-        d_r, d_c = c_div(nox - self.ox, CELL_MM), c_div(noy - self.oy, CELL_MM)
+        nox, noy = w32(nox), w32(noy)
+        d_r = c_div(w32(nox - self.ox), CELL_MM)
+        d_c = c_div(w32(noy - self.oy), CELL_MM)
         if self._shift_buf is None:
             self._shift_buf = bytearray(NX * NY)  # the 4 KiB PSRAM buffer of the first call
         buf = self._shift_buf

@@ -17,6 +17,8 @@ from services.lidar_projector import POINTS, LidarProjector
 from services.net.ws_packets import MapDeltaPacket, MapFullPacket, MapHeader, Scan3DPacket
 from services.occupancy_map import CELL_MM, NX, NY, OccupancyMap
 
+WALK_IN_RAY_COST = 2 * (NX + NY)  # loop iterations occmap.mark_ray's figure stands for
+
 
 class ScanTelemetry:
     """One scan/map pass: project, send the scan, mark the rays, send the map or its delta."""
@@ -48,7 +50,9 @@ class ScanTelemetry:
         om.recenter(p.x_mm, p.y_mm)
         for x, y, _ in pts:
             cost("occmap.mark_ray")
-            om.mark_ray(p.x_mm, p.y_mm, x, y)
+            steps = om.mark_ray(p.x_mm, p.y_mm, x, y)
+            if steps > WALK_IN_RAY_COST:  # a NaN or far point: the chip walks on for billions
+                cost("occmap.ray_step", steps - WALK_IN_RAY_COST)
         head = MapHeader(self.map_seq, now_ms, p.x_mm, p.y_mm, p.yaw_rad, om.ox, om.oy, CELL_MM,
                          NX, NY)
         if om.origin_changed:

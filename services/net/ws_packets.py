@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from services.config.c_numbers import f32
 from services.net.rejection import Rejected, RejectReason
+from services.util.c_float import to_int32, to_uint8, to_uint16, to_uint32
 
 MAGIC_APRILTAGS = 0x4154  # "TA"
 MAGIC_SCAN3D = 0x5343  # "CS"
@@ -83,24 +84,26 @@ VECTOR = LAYOUTS["vector"]
 LIDAR_LENGTHS = {LIDAR_A.header.size + 8 * k: k for k in (4, 8)}  # 44 -> 4, 76 -> 8
 
 
-def u8(v: int) -> int:
-    """C cast to uint8_t."""
-    return int(v) & 0xFF
+def u8(v: float) -> int:
+    """C cast to uint8_t (of an integer: its low bits; of a float: the chip's conversion)."""
+    return v & 0xFF if isinstance(v, int) else to_uint8(v)
 
 
-def u16(v: int) -> int:
+def u16(v: float) -> int:
     """C cast to uint16_t."""
-    return int(v) & 0xFFFF
+    return v & 0xFFFF if isinstance(v, int) else to_uint16(v)
 
 
-def u32(v: int) -> int:
+def u32(v: float) -> int:
     """C cast to uint32_t."""
-    return int(v) & 0xFFFFFFFF
+    return v & 0xFFFFFFFF if isinstance(v, int) else to_uint32(v)
 
 
-def i32(v: int) -> int:
-    """C cast to int32_t (two's complement wrap)."""
-    return ((int(v) + 0x80000000) & 0xFFFFFFFF) - 0x80000000
+def i32(v: float) -> int:
+    """C cast to int32_t (an integer wraps; a float truncates and saturates, NaN -> INT32_MAX)."""
+    if isinstance(v, int):
+        return ((v + 0x80000000) & 0xFFFFFFFF) - 0x80000000
+    return to_int32(v)
 
 
 def pad_if_ambiguous(data: bytes, pad: bool = True) -> bytes:

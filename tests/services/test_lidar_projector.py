@@ -113,3 +113,27 @@ def _scan_pass() -> bool:
     st.run_pass(ws, 1400)
     assert len(ws.sent) == 2  # scan + delta: hits rise to 15
     return True
+
+
+def test_nan_pose_pass_runs_on_with_the_chips_casts():
+    in_kernel(_nan_pass)
+
+
+def _nan_pass() -> bool:
+    grid = [0] * 64
+    grid[24:32] = [500] * 8
+    bus = FakeBus(250.0, 170.0, 0.0)
+    om = OccupancyMap()
+    st = ScanTelemetry(LidarProjector(FakeLidar(grid), bus), om, bus)
+    ws = FakeWS()
+    st.run_pass(ws, 1000)
+    bus.p = Pose2D(math.nan, math.nan, 0.0)  # a diverged EKF
+    ws.sent.clear()
+    st.run_pass(ws, 1200)
+    full = decode_robot_binary(ws.sent[-1])
+    # recenter: the robot's cell is (INT32_MAX, INT32_MAX), outside the margins; the new origin
+    # is (int32_t)NaN - 1600 and every cell shifts out of the grid
+    assert isinstance(full, MapFullPacket)
+    assert (full.header.origin_x_mm, full.header.origin_y_mm) == (0x7FFFFFFF - 1600,) * 2
+    assert not any(full.cells) and math.isnan(full.header.robot_x_mm)
+    return True
