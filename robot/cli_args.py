@@ -61,12 +61,16 @@ def positive_seconds(text: str) -> float:
     return v
 
 
+def _whole(text: str, what: str = "a whole number") -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+
+
 def count(text: str) -> int:
     """A whole number in [1, MAX_COUNT] (runs, jobs, depth)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    v = _whole(text)
     if not 1 <= v <= MAX_COUNT:
         raise argparse.ArgumentTypeError(f"{text!r} must be in [1, {MAX_COUNT}]")
     return v
@@ -74,12 +78,25 @@ def count(text: str) -> int:
 
 def natural(text: str) -> int:
     """A whole number >= 0 (seeds, delays)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    v = _whole(text)
     if v < 0:
         raise argparse.ArgumentTypeError(f"{text!r} must not be negative")
+    return v
+
+
+def port(text: str) -> int:
+    """A TCP port in 0..65535 (0: any free port)."""
+    v = _whole(text, "a port number")
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"port {v} is not in 0..65535 (0: any free port)")
+    return v
+
+
+def speed(text: str) -> float:
+    """A pacing factor (virtual seconds per wall second): finite and positive."""
+    v = _number(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"--speed must be a positive finite number, not {text}")
     return v
 
 

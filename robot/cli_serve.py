@@ -11,27 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from robot.cli import CliError
-from robot.cli_args import natural, output_path, positive_ms, trace_path
-
-
-def _port(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
-    if not 0 <= v <= 65535:
-        raise argparse.ArgumentTypeError(f"port {v} is not in 0..65535 (0: any free port)")
-    return v
-
-
-def _speed(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (v > 0 and v < float("inf")):
-        raise argparse.ArgumentTypeError(f"--speed must be a positive finite number, not {text}")
-    return v
+from robot.cli_args import natural, output_path, port, positive_ms, speed, trace_path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -44,16 +24,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--profile", default=None, metavar="NAME",
                    help="firmware build profile (seed or shipped; default: the scenario's)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    p.add_argument("--http-port", type=_port, default=8080,
+    p.add_argument("--http-port", type=port, default=8080,
                    help="the robot's port 80 (WebSocket /ws, /config, /api/config, static "
                    "files); default 8080, 0: any free port")
-    p.add_argument("--camera-port", type=_port, default=8081,
+    p.add_argument("--camera-port", type=port, default=8081,
                    help="the robot's port 81 (/camera.jpg, /mjpeg); default 8081")
-    p.add_argument("--debug-port", type=_port, default=None,
+    p.add_argument("--debug-port", type=port, default=None,
                    help="also serve GET /truth and GET /status on this port (off by default)")
     p.add_argument("--ui", metavar="DIR", help="a LittleFS data directory (a copy of the BugBot "
                    "firmware/data): flashed into the robot's LittleFS and served on port 80")
-    p.add_argument("--speed", type=_speed, default=1.0,
+    p.add_argument("--speed", type=speed, default=1.0,
                    help="virtual seconds per wall second (default 1.0)")
     p.add_argument("--record", metavar="SESSION", type=output_path,
                    help="write every host input with its virtual arrival time to SESSION")
