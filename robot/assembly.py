@@ -23,6 +23,7 @@ from devices.bmi270 import BMI270
 from devices.i2c_bus import I2CBus
 from devices.ov2640 import OV2640
 from devices.pca9685 import PCA9685
+from devices.sd_card import SdCard
 from devices.tb6612 import TB6612
 from devices.vl53l5cx import VL53L5CX
 from emu.arduino import feed_serial
@@ -31,6 +32,7 @@ from emu.espnow_air import EspNowAir
 from emu.hwcdc import HWCDC
 from emu.kernel import Kernel
 from emu.net import NetEndpoint
+from emu.udp_net import UdpNet
 from robot.actuator_board import inject_midi, wire_actuators
 from robot.espnow_dongle import Dongle
 from services.config.robot_config import ROBOT_CONFIG
@@ -186,8 +188,9 @@ def build_robot(scenario: Scenario | None = None, *, seed: int | None = None,
     net = NetEndpoint(k)
     net.auto_connect.append(HOST_CLIENT)
     air = EspNowAir(k)  # the ESP-NOW air: heard by the robot only in ESP-NOW mode
-    k.hw.update({"i2c0": bus, "world": world, "net": net, "espnow": air,
-                 "camera": OV2640(world)})
+    k.hw.update({"i2c0": bus, "world": world, "net": net, "espnow": air, "udp": UdpNet(k),
+                 "camera": OV2640(world),
+                 "sdcard": SdCard(scenario.sdcard.inserted, scenario.sdcard.size_mb)})
     sp = scenario.serial
     k.hw["hwcdc"] = HWCDC(sp.host_attached, sp.drain_bytes_per_s, sp.tx_buffer_bytes)
     if sp.host_attached:

@@ -72,6 +72,7 @@ from services.core.bus_locks import I2C_LOCK, I2C_UNLOCK, create_i2c_mutex
 from services.core.pose_bus import PoseBus
 from services.costs import cost
 from services.cv_consumers import InertConsumer
+from services.drivers.sd_card_driver import SDCardDriver
 from services.fixes import FAITHFUL, FirmwareFixes
 from services.lidar_projector import LidarProjector
 from services.lidar_service import LidarService
@@ -243,6 +244,7 @@ class Firmware:
         self.cv_inert: dict[str, InertConsumer] = {}
         self.calib = CalibService()
         self.espnow = EspNowService()
+        self.sd = SDCardDriver()
         self.sleep_entry_in_progress: Shared[bool] = Shared("g_sleepEntryInProgress", False)
         self.net_ok = False
         self.espnow_mode = False
@@ -277,6 +279,8 @@ class Firmware:
         self.start_i2c()
         self.load_config()
         cfg = self.runtime_cfg
+        if self.profile.sd_card and cfg.system.log_to_sd:
+            self.sd.begin()  # seed profiles: the optional SD card (main.cpp never mounts it)
         delay(cfg.system.boot_delay_ms)
         self.power.begin()
         if digitalRead(PINS.sleep_toggle) == LOW:

@@ -22,20 +22,22 @@ class FirmwareProfile:
     occupancy_map: bool
     doc: str
     legacy_udp: bool = False  # WiFiLib + WiFiGlue's UDP telemetry (udp_messages_enabled=1)
+    sd_card: bool = False  # SDCardDriver's mount at boot when log_to_sd=1 (the seed's optional SD)
 
 
 PROFILES: dict[str, FirmwareProfile] = {p.name: p for p in (
     FirmwareProfile("seed", True, True, True,
                     "the seed architecture: PoseService EKF (task 'pose'), tags to PoseService "
                     "and the yaw anchor, LidarProjector and OccupancyMap in net_tx with the "
-                    "scan3D and map packets"),
+                    "scan3D and map packets; the optional SD card mount when log_to_sd=1",
+                    sd_card=True),
     FirmwareProfile("shipped", False, False, False,
                     "exactly what the public main.cpp starts: no PoseService, LidarProjector "
                     "or OccupancyMap; PoseBus x/y stay 0"),
     FirmwareProfile("seed-udp", True, True, True,
                     "the seed plus its legacy UDP telemetry: WiFiLib's udp_rx/udp_tx tasks "
                     "sending PosePkt/LidarPkt through WiFiGlue (when udp_messages_enabled=1)",
-                    legacy_udp=True),
+                    legacy_udp=True, sd_card=True),
 )}
 """The profiles by name."""
 

@@ -169,6 +169,14 @@ class ToFSpec:
 
 
 @dataclass(frozen=True)
+class SdCardSpec:
+    """The microSD slot (devices/sd_card.py): empty by default."""
+
+    inserted: bool = False
+    size_mb: int = 4096
+
+
+@dataclass(frozen=True)
 class SerialSpec:
     """The USB-CDC (HWCDC) Serial port and its host (emu/hwcdc.py, a documented cost)."""
 
@@ -302,6 +310,7 @@ class Scenario:
     tof: ToFSpec = field(default_factory=ToFSpec)
     camera: CameraSpec = field(default_factory=CameraSpec)
     serial: SerialSpec = field(default_factory=SerialSpec)
+    sdcard: SdCardSpec = field(default_factory=SdCardSpec)
     obstacles: tuple[ObstacleSpec, ...] = ()
     tags: tuple[TagSpec, ...] = ()
     timeline: tuple[TimelineEntry, ...] = ()
@@ -396,7 +405,7 @@ TOP_FIELDS = (
     _f("duration_ms", 15000.0, gt=0, le=MAX_DURATION_MS),
     Field("profile", "str", None, choices=("seed", "shipped", "seed-udp")),
 )
-TOP_TABLES = ("arena", "robot", "drive", "physics", "tof", "camera", "serial")
+TOP_TABLES = ("arena", "robot", "drive", "physics", "tof", "camera", "serial", "sdcard")
 TOP_ARRAYS = ("obstacles", "tags", "timeline", "faults")
 
 ARENA_FIELDS = (
@@ -452,6 +461,7 @@ SERIAL_FIELDS = (
     _b("host_attached", False), _f("drain_bytes_per_s", 256_000.0, gt=0, le=12_000_000),
     _i("tx_buffer_bytes", 256, ge=1, le=1_048_576),
 )
+SDCARD_FIELDS = (_b("inserted", False), _i("size_mb", 4096, ge=1, le=2_097_152))
 TIMELINE_FIELDS = (
     _f("t_ms", ge=0, le=MAX_DURATION_MS), Field("cmd", "str", choices=COMMANDS),
     _f("long", 0.0, ge=-1, le=1), _f("lat", 0.0, ge=-1, le=1), _f("rot", 0.0, ge=-1, le=1),
@@ -482,7 +492,7 @@ FAULT_FIELDS = (
 SCHEMA: dict[str, tuple[Field, ...]] = {
     "": TOP_FIELDS, "arena": ARENA_FIELDS, "arena.tags": TAG_OVERRIDE_FIELDS, "robot": ROBOT_FIELDS,
     "drive": DRIVE_FIELDS, "physics": PHYSICS_FIELDS, "tof": TOF_FIELDS, "camera": CAMERA_FIELDS,
-    "serial": SERIAL_FIELDS,
+    "serial": SERIAL_FIELDS, "sdcard": SDCARD_FIELDS,
     "obstacles": OBSTACLE_FIELDS, "tags": TAG_FIELDS, "timeline": TIMELINE_FIELDS,
     "faults": FAULT_FIELDS,
 }
@@ -648,6 +658,7 @@ def parse_scenario(text: str, name: str = "scenario", source: str | None = None)
         tof=_tof(r, raw.get("tof", {})),
         camera=CameraSpec(**r.table(raw.get("camera", {}), ("camera",), CAMERA_FIELDS)),
         serial=SerialSpec(**r.table(raw.get("serial", {}), ("serial",), SERIAL_FIELDS)),
+        sdcard=SdCardSpec(**r.table(raw.get("sdcard", {}), ("sdcard",), SDCARD_FIELDS)),
         obstacles=tuple(_obstacle(r, o, ("obstacles", i))
                         for i, o in enumerate(r.array(raw.get("obstacles", []), ("obstacles",)))),
         tags=tuple(TagSpec(**r.table(t, ("tags", i), TAG_FIELDS))
