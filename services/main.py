@@ -233,7 +233,8 @@ class Firmware:
             else None
         self.occ_map = OccupancyMap() if profile.occupancy_map else None
         self.power = BoardPowerLib()
-        self.ws = WebWS(pad_ambiguous=fixes.h24)
+        self.ws = WebWS(pad_ambiguous=fixes.h24, lock_clients=fixes.h8,
+                        lock_callbacks=fixes.h15)
         self.wifi = WiFiService()
         self.wifi_glue = WiFiGlue(WiFiLib(), self.pose, self.projector, self.lidar) \
             if profile.legacy_udp else None
