@@ -57,6 +57,7 @@ class CameraModel:
             ("background", spec.background_shade), ("floor", spec.floor_shade),
             ("wall", spec.wall_shade), ("white", spec.tag_white), ("black", spec.tag_black))}
         self._gain = g
+        self._canvases: dict[tuple[int, int], np.ndarray] = {}
         self._textures = {t.id: tag16h5.texture(t.id, self._shade["white"], self._shade["black"])
                           for t in arena.tags}
         self._wall_tags, self._items = _painter_groups(arena)
@@ -99,7 +100,7 @@ class CameraModel:
         ss = max(1, round(sp.supersample * 160 / width))
         f, cx, cy = intrinsics(width * ss, height * ss, sp.fov_h_deg)
         pose = self.pose(x, y, yaw)
-        canvas = np.full((height * ss, width * ss), self._shade["background"], np.uint8)
+        canvas = self._canvas_for(height * ss, width * ss)
         draw = _Painter(canvas, pose, f, cx, cy)
         outlines = self._tag_outlines(draw)
         draw.polygon(self._floor, self._shade["floor"])
@@ -110,7 +111,7 @@ class CameraModel:
         cam_xy = pose.origin[:2]
         for item in sorted(self._items, key=lambda it: -float(np.hypot(*(it.xy - cam_xy)))):
             self._draw_item(draw, item, pose, outlines)
-        frame = canvas if ss == 1 else cv2.resize(canvas, (width, height),
+        frame = canvas.copy() if ss == 1 else cv2.resize(canvas, (width, height),
                                                   interpolation=cv2.INTER_AREA)
         frame = self._sensor_effects(frame, yaw_rate, intrinsics(width, height, sp.fov_h_deg)[0])
         if not hmirror:
@@ -118,6 +119,15 @@ class CameraModel:
         if vflip:
             frame = frame[::-1, :]
         return np.ascontiguousarray(frame)
+
+    def _canvas_for(self, h: int, w: int) -> np.ndarray:
+        """The supersampled canvas, filled with the background: one buffer reused per size (a
+        fresh 480x360 array each frame is an mmap, page faults and an munmap)."""
+        c = self._canvases.get((h, w))
+        if c is None:
+            c = self._canvases[(h, w)] = np.empty((h, w), np.uint8)
+        c.fill(self._shade["background"])
+        return c
 
     def _tag_outlines(self, draw: _Painter) -> dict[int, np.ndarray]:
         """Canvas outlines of the tags that face the camera and lie in front of it, by index
