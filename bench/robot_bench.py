@@ -4,8 +4,10 @@ tracing off/on, profile shipped.
 ``python -m bench.robot_bench [SECONDS] [RUNS]`` prints emulated seconds per wall second (and per
 CPU second of this process, which a loaded machine disturbs less) for the default scenario (boot
 included): first the seed build with the camera on (the scenario's {"camera":"on"} at 4 s) and
-off, the median of RUNS runs (default 3) each; then the monitors (none, the run summary's light
-monitor, the trace recorder) and the shipped profile, best of 2; figures only.
+off, the median of RUNS runs (default 3) each; where the host time of a camera-on run goes, per
+task (the CPU time spent while each task's greenlet runs: its port code and the kernel calls it
+makes; "scheduler" is the kernel's event loop between them); then the monitors (none, the run
+summary's light monitor, the trace recorder) and the shipped profile, best of 2; figures only.
 """
 
 from __future__ import annotations
@@ -60,6 +62,36 @@ def camera_figures(seconds: float, runs: int = 3) -> dict[str, tuple[float, floa
             for name, rs in got.items()}
 
 
+def task_shares(seconds: float, **build: Any) -> tuple[float, dict[str, float]]:
+    """CPU seconds of one run and, per task name, the CPU seconds spent in its greenlet."""
+    import greenlet
+
+    robot = build_robot(monitors=[], **build)
+    spent: dict[Any, float] = {}
+    last = [time.process_time(), None]
+
+    def trace(event: str, args: Any) -> None:
+        if event in ("switch", "throw"):
+            now = time.process_time()
+            spent[last[1]] = spent.get(last[1], 0.0) + now - last[0]
+            last[0], last[1] = now, args[1]
+
+    c0 = time.process_time()
+    old = greenlet.settrace(trace)
+    try:
+        robot.run(until_ms=seconds * 1000)
+    finally:
+        greenlet.settrace(old)
+    total = time.process_time() - c0
+    names = {t.glet: t.name for t in robot.kernel.tasks if getattr(t, "glet", None) is not None}
+    robot.close()
+    out: dict[str, float] = {}
+    for g, cpu in spent.items():
+        name = names.get(g, "scheduler")
+        out[name] = out.get(name, 0.0) + cpu
+    return total, dict(sorted(out.items(), key=lambda kv: -kv[1]))
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     seconds = float(argv[0]) if argv else 16.0
@@ -77,6 +109,10 @@ def main(argv: list[str] | None = None) -> int:
     (w_on, c_on), (w_off, c_off) = cam["camera on"], cam["camera off"]
     print(f"  the camera costs {w_off / w_on:.2f}x the wall time of camera off "
           f"({c_off / c_on:.2f}x in CPU time)")
+    total, shares = task_shares(seconds)
+    print("host CPU time by task, seed with the camera on (one run, greenlet switch trace):")
+    for name, cpu in list(shares.items())[:9]:
+        print(f"  {name:20s} {cpu:6.2f} s {100 * cpu / total:5.1f} %")
     rows = (("tracing off", lambda: []),
             ("run summary monitor", lambda: [RunSummary()]),
             ("trace recorder on", lambda: [Recorder()]))
