@@ -54,24 +54,13 @@ from services.camera_api import CameraAPI
 from services.camera_service import CameraService
 from services.config.app_config import AppConfig
 from services.config.config_service import ConfigService
-from services.config.config_shell import (
-    SerialLineReader,
-    ShellCommandKind,
-    apply_set,
-    espnow_off,
-    espnow_provision,
-    format_config_list,
-    help_lines,
-    parse_shell_line,
-    provisioning_line,
-)
-from services.config.config_shell import shell_line as shell_text
 from services.config.littlefs import FsFault, FsFaults, LittleFS
 from services.config.robot_config import LOOP_TIMINGS, ROBOT_CONFIG, SYSTEM
 from services.core.bus_locks import I2C_LOCK, I2C_UNLOCK, create_i2c_mutex
 from services.core.pose_bus import PoseBus
 from services.costs import cost
 from services.cv_consumers import InertConsumer
+from services.diag_service import DiagService
 from services.drivers.sd_card_driver import SDCardDriver
 from services.fixes import FAITHFUL, FirmwareFixes
 from services.lidar_projector import LidarProjector
@@ -107,7 +96,6 @@ SCAN_FIRST, SCAN_LAST = 0x08, 0x77
 SCAN_LOCK_MS = 500
 DEEP_SLEEP_RAIL_OFF_MS = 20
 SLEEP_RESTART_MS = 20
-SHELL_RESTART_MS = 50
 WAKE_CAUSE_UNDEFINED = 0  # esp_sleep_wakeup_cause_t: power-on or reset (no deep-sleep wake)
 LOOP_DELAY_TICKS = 2
 LOW_BATTERY_MIN_V = 0.5
@@ -115,8 +103,6 @@ GYRO_RECAL_IDLE_MS = 3000
 TAG_SIZE_MM = 37.5  # main.cpp:796 passes 37.5, not arena.cfg's tag_size_mm
 CAMERA_FOV_H_DEG = 66.0
 CAMERA_PORT = 81
-DIE_TEMP_C = 42.0  # emulation: a fixed die temperature for the `temp` command
-STA_MAC = bytes.fromhex("240AC4A1B2C3")  # emulation: the station MAC printed by espnow_init
 
 # ---------------------------------------------------------------------- DroidChime (stub)
 
@@ -251,7 +237,7 @@ class Firmware:
         self.espnow_mode = False
         self.i2c_devices: list[int] = []
         self.recovery_clocks = 0
-        self.shell = SerialLineReader()
+        self.diag = DiagService(self)
         self.actuator_last_use_ms = 0
         self.last_power_log_ms = 0
         self.last_low_batt_ms = 0
@@ -667,82 +653,12 @@ class Firmware:
 
     # ---- serial shell (main.cpp:947-1071) -------------------------------------------------
     def serial_shell(self) -> None:
-        """Consume all pending Serial bytes; handle each completed line."""
-        n = Serial.available()
-        if not n:
-            return
-        data = bytes(Serial.read() for _ in range(n))
-        for line in self.shell.feed(data):
-            self.shell_line(line)
-
-    def _save(self) -> bool:
-        return self.cfg_svc.save_all(self.runtime_cfg)
+        """The serial shell, the firmware's diagnostics (services/diag_service.py)."""
+        self.diag.poll()
 
     def shell_line(self, line: str) -> None:
-        """One serial command (main.cpp:947-1056), with the firmware's lines."""
-        c = parse_shell_line(line)
-        K = ShellCommandKind
-        cfg = self.runtime_cfg
-        say = Serial.println
-        if c.kind is K.EMPTY:
-            return
-        if c.kind is K.LIST:
-            for out in format_config_list(cfg):
-                say(out)
-        elif c.kind is K.HELP:
-            for out in help_lines():
-                say(out)
-        elif c.kind is K.SAVE:
-            say(shell_text("saved" if self._save() else "save_failed"))
-        elif c.kind is K.RELOAD:
-            self.cfg_svc.reload(cfg)
-            self.motion.configure(cfg.motion)
-            say(shell_text("reloaded"))
-        elif c.kind is K.SET:
-            key, value = c.key or "", c.value or ""
-            r = apply_set(cfg, key, value)
-            if not r.ok:
-                say(shell_text("unknown_key", key))
-            else:
-                self.motion.configure(cfg.motion)
-                if self._save():
-                    say(shell_text("set_ok", key, value))
-                else:
-                    say(shell_text("set_save_failed", key))
-        elif c.kind in (K.ESPNOW_INIT, K.REGENERATE_KEY):
-            enable = c.kind is K.ESPNOW_INIT
-            dev, key = espnow_provision(cfg, current_kernel().rng("espnow.keys"), enable)
-            if not self._save():
-                say(shell_text("espnow_init_failed" if enable else "regenerate_failed"))
-                return
-            say(provisioning_line(dev, key, STA_MAC, cfg.system.espnow_channel))
-            if enable:
-                say(shell_text("espnow_init_ok"))
-                delay(SHELL_RESTART_MS)
-                esp_restart()
-            else:
-                say(shell_text("regenerate_ok"))
-        elif c.kind is K.ESPNOW_OFF:
-            espnow_off(cfg)
-            if self._save():
-                say(shell_text("espnow_off_ok"))
-                delay(SHELL_RESTART_MS)
-                esp_restart()
-            else:
-                say(shell_text("espnow_off_failed"))
-        elif c.kind is K.FLASH:
-            say(shell_text("flash"))
-            esp_restart()  # the ROM download mode is not emulated: a plain restart
-        elif c.kind is K.CAMERA_ON:
-            self.camera.resume()
-            say(shell_text("camera_on"))
-        elif c.kind is K.CAMERA_OFF:
-            self.camera.suspend()
-            say(shell_text("camera_off"))
-        elif c.kind is K.TEMP:
-            say(shell_text("temp", DIE_TEMP_C))
-        else:
-            say(shell_text("unknown_command", c.line))
+        """One serial command (main.cpp:947-1056)."""
+        self.diag.handle(line)
 
 
 # ---------------------------------------------------------------------- the entry
