@@ -4,7 +4,8 @@ First match wins, in the firmware's order (WebServer.cpp:149-157, protocol-ws.md
 GET ``/config`` (and ``/config/...``) the settings form; GET ``/api/config`` the running config
 as JSON (ConfigPortalService.cpp:229-231); POST ``/api/config`` the form-urlencoded save: all
 four files rewritten, 200 JSON and the ``cfg_reboot`` task restarting the chip 1200 ms later, or
-500 text/plain when the save fails (:233-297, :215-220); GET of a LittleFS file (``/`` and a
+500 text/plain when the save fails (:233-297, :215-220), each handled by the boot's
+ConfigPortalService (services/config/config_portal_service.py); GET of a LittleFS file (``/`` and a
 trailing ``/`` give ``index.html``, a ``.gz`` sibling is served gzip-encoded) with
 ESPAsyncWebServer's content type; GET ``/`` without ``index.html``: 302 to ``/config``;
 anything else 500 with an empty body (no not-found handler is installed).
@@ -17,14 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 from urllib.parse import parse_qsl, unquote
 
-from emu.freertos import esp_restart, pdMS_TO_TICKS, vTaskDelay, vTaskDelete, xTaskCreate
 from robot.live_net import HttpRequest
-from services.config.config_portal_service import (
-    POST_OK_JSON,
-    REBOOT_DELAY_MS,
-    apply_post,
-    config_json_for_fs,
-)
 
 #: ESPAsyncWebServer's file content types by suffix, first match wins; anything else text/plain
 CONTENT_TYPES: tuple[tuple[str, str], ...] = (
@@ -37,9 +31,6 @@ CONTENT_TYPES: tuple[tuple[str, str], ...] = (
 )
 DEFAULT_CONTENT_TYPE = "text/plain"
 DEFAULT_FILE = "index.html"
-CFG_REBOOT_STACK = 2048
-CFG_REBOOT_PRIO = 1
-SAVE_FAILED_TEXT = "save failed"  # the 500 body's text is not in the spec: an emulator choice
 
 #: the settings form GET /config returns. The firmware's own HTML is not in the spec, so this is
 #: the emulator's own minimal form: it posts the same fields to /api/config, url-encoded.
@@ -92,13 +83,6 @@ def content_type_for(path: str) -> str:
     return DEFAULT_CONTENT_TYPE
 
 
-def _cfg_reboot(_arg: Any) -> None:
-    """The cfg_reboot task (ConfigPortalService.cpp:216): 1.2 s, then restart the chip."""
-    vTaskDelay(pdMS_TO_TICKS(REBOOT_DELAY_MS))
-    esp_restart()
-    vTaskDelete(None)
-
-
 def _form_params(body: bytes) -> dict[str, str]:
     """request->getParam(name, true): the first value of each url-encoded body field."""
     params: dict[str, str] = {}
@@ -107,13 +91,9 @@ def _form_params(body: bytes) -> dict[str, str]:
     return params
 
 
-def _post_config(fw: Any, req: HttpRequest) -> HttpReply:
-    new = apply_post(fw.runtime_cfg, _form_params(req.body))
-    if not fw.cfg_svc.save_all(new):
-        return HttpReply(500, (("Content-Type", "text/plain"),), SAVE_FAILED_TEXT.encode())
-    fw.runtime_cfg = new
-    xTaskCreate(_cfg_reboot, "cfg_reboot", CFG_REBOOT_STACK, None, CFG_REBOOT_PRIO, None)
-    return HttpReply(200, (("Content-Type", "application/json"),), POST_OK_JSON.encode())
+def _reply(r: tuple[int, str, str]) -> HttpReply:
+    status, ctype, body = r
+    return HttpReply(status, (("Content-Type", ctype),), body.encode())
 
 
 def _static(fw: Any, path: str) -> HttpReply | None:
@@ -137,13 +117,14 @@ def route(fw: Any, req: HttpRequest) -> HttpReply:
     """The response the firmware's handlers give ``req`` (called in async_tcp)."""
     path = unquote(req.path.split("?", 1)[0]) or "/"
     get = req.method == "GET"
-    if get and (path == "/config" or path.startswith("/config/")):
-        return HttpReply(200, (("Content-Type", "text/html"),), CONFIG_FORM.encode())
-    if path == "/api/config" and get:
-        body = config_json_for_fs(fw.runtime_cfg, fw.fs)
-        return HttpReply(200, (("Content-Type", "application/json"),), body.encode())
-    if path == "/api/config" and req.method == "POST":
-        return _post_config(fw, req)
+    portal = getattr(fw, "portal", None)  # ConfigPortalService: its routes come first
+    if portal is not None and portal.attached():
+        if get and (path == "/config" or path.startswith("/config/")):
+            return _reply(portal.handle_page(CONFIG_FORM))
+        if path == "/api/config" and get:
+            return _reply(portal.handle_get())
+        if path == "/api/config" and req.method == "POST":
+            return _reply(portal.handle_post(_form_params(req.body)))
     if get:
         reply = _static(fw, path)
         if reply is not None:

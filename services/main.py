@@ -53,6 +53,7 @@ from services.calib_service import CalibService
 from services.camera_api import CameraAPI
 from services.camera_service import CameraService
 from services.config.app_config import AppConfig
+from services.config.config_portal_service import ConfigPortalService
 from services.config.config_service import ConfigService
 from services.config.littlefs import FsFault, FsFaults, LittleFS
 from services.config.robot_config import LOOP_TIMINGS, ROBOT_CONFIG, SYSTEM
@@ -231,6 +232,7 @@ class Firmware:
         self.cv_inert: dict[str, InertConsumer] = {}
         self.calib = CalibService()
         self.espnow = EspNowService()
+        self.portal = ConfigPortalService(self)
         self.sd = SDCardDriver()
         self.sleep_entry_in_progress: Shared[bool] = Shared("g_sleepEntryInProgress", False)
         self.net_ok = False
@@ -419,7 +421,8 @@ class Firmware:
         """The Wi-Fi branch of setup (main.cpp:690-837)."""
         cfg = self.runtime_cfg
         w = cfg.wifi
-        # 1: static files and the config portal routes are not emulated
+        # 1: the config portal's routes (the static files: robot/http_routes.py)
+        self.portal.attach(self.ws)
         self.wifi.configure(w.sta_enabled, w.ap_enabled, w.sta_ssid, w.sta_password,
                             w.wifi_sleep, w.ap_ssid, w.ap_password, w.connect_timeout_ms)
         self.wifi.set_hostname(w.hostname)

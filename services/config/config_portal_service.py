@@ -1,18 +1,28 @@
-"""Config portal logic (ConfigPortalService.cpp:67-127, :233-297): GET /api/config JSON and POST.
+"""ConfigPortalService (ConfigPortalService.cpp:67-297): the /config page and /api/config.
 
 Pure functions: `config_json` renders the running config, `apply_post` builds the new config a
-form POST would save. Serving, saving all four files and the 1.2 s reboot stay with the caller.
+form POST would save. `ConfigPortalService` is the service setup() attaches to the web server
+(main.cpp:690-691, Wi-Fi mode only: ESP-NOW mode starts no server): its handlers run in
+``async_tcp`` (firmware-tasks.md section 5) and give (status, content type, body). A POST saves
+all four files; on failure 500 text/plain and the running config unchanged; on success the
+running config is replaced (a whole-struct assignment under no lock, H14), 200 JSON, and the
+``cfg_reboot`` task (no affinity, priority 1, 2048 bytes, internal RAM; firmware-tasks.md
+section 1 row 9) restarts the chip 1200 ms later, so the reply goes out first. Each handler's
+CPU cost is charged in async_tcp (the page is a ~16 KB string, H22a); the page's HTML is the
+emulator's own (robot/http_routes.py), the firmware's is not in the spec.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Mapping
+from typing import Any
 
 from services.config.app_config import ARENA, MOTION, SYSTEM, WIFI, AppConfig, KeySpec, ValueType
 from services.config.c_numbers import ascii_lower, c_trim
 from services.config.config_values import TRUE_WORDS, convert, format_value
 from services.config.littlefs import LittleFS
+from services.costs import Cost
 
 ESPNOW_KEYS = frozenset({"espnow_enabled", "espnow_channel", "device_id", "pairing_key"})
 SYSTEM_PORTAL_KEYS = tuple(k for k in SYSTEM.keys if k.key not in ESPNOW_KEYS)
@@ -104,3 +114,74 @@ def _validate(cfg: AppConfig) -> None:
         w.ap_password = "bugbot123"
     if w.hostname == "":
         w.hostname = "bugbot"
+
+
+SAVE_FAILED_TEXT = "save failed"  # the 500 body's text is not in the spec: an emulator choice
+CFG_REBOOT_STACK = 2048
+CFG_REBOOT_PRIO = 1
+
+COSTS: dict[str, Cost] = {
+    "portal.page": Cost(700.0, 80, "the /config page: a ~16 KB Arduino String built by "
+                        "concatenation (H22a: 'portal page ~16 KB string')"),
+    "portal.get": Cost(150.0, 20, "the /api/config JSON: ~45 values formatted into a String"),
+    "portal.post": Cost(120.0, 15, "the POST: ~45 getParam lookups, conversions and the "
+                        "validation rules"),
+}
+"""CPU cost of each portal handler in async_tcp (estimates at 240 MHz)."""
+
+Reply = tuple[int, str, str]
+
+
+def _cost(name: str) -> None:
+    from emu.freertos import cpu_us
+    c = COSTS[name]
+    cpu_us(c.us, c.jitter_us)
+
+
+def _cfg_reboot(_arg: Any) -> None:
+    """The cfg_reboot task (ConfigPortalService.cpp:216): 1.2 s, then restart the chip."""
+    from emu.freertos import esp_restart, pdMS_TO_TICKS, vTaskDelay, vTaskDelete
+    vTaskDelay(pdMS_TO_TICKS(REBOOT_DELAY_MS))
+    esp_restart()
+    vTaskDelete(None)
+
+
+class ConfigPortalService:
+    """The portal of one boot: attached to the web server in Wi-Fi mode, else inert."""
+
+    def __init__(self, fw: Any) -> None:
+        self.fw = fw  # services.main.Firmware: runtime_cfg, cfg_svc, fs
+        self.attached_ = False
+        self.saves = 0
+
+    def attach(self, ws: Any) -> None:
+        """Register the /config and /api/config routes on the (not yet started) server."""
+        self.attached_ = True
+
+    def attached(self) -> bool:
+        """The routes are registered (setup's Wi-Fi branch ran step 1)."""
+        return self.attached_
+
+    def handle_page(self, html: str) -> Reply:
+        """GET /config (and /config/...): the settings form."""
+        _cost("portal.page")
+        return 200, "text/html", html
+
+    def handle_get(self) -> Reply:
+        """GET /api/config: the running config as JSON, passwords in clear, FS figures."""
+        _cost("portal.get")
+        fw = self.fw
+        return 200, "application/json", config_json_for_fs(fw.runtime_cfg, fw.fs)
+
+    def handle_post(self, params: Mapping[str, str]) -> Reply:
+        """POST /api/config: validate, save all four files, reply, reboot 1.2 s later."""
+        from emu.freertos import xTaskCreate
+        _cost("portal.post")
+        fw = self.fw
+        new = apply_post(fw.runtime_cfg, params)
+        if not fw.cfg_svc.save_all(new):
+            return 500, "text/plain", SAVE_FAILED_TEXT
+        fw.runtime_cfg = new
+        self.saves += 1
+        xTaskCreate(_cfg_reboot, "cfg_reboot", CFG_REBOOT_STACK, None, CFG_REBOOT_PRIO, None)
+        return 200, "application/json", POST_OK_JSON
