@@ -125,6 +125,23 @@ FIXES: dict[str, FixInfo] = {
         "WebWS assigns each callback under a callback mutex, and async_tcp copies the callback "
         "under the same mutex before calling the copy",
         "services/net/web_ws.py"),
+    "h16": FixInfo(
+        "H16",
+        "ESP-NOW BLINK flashes the LED with six 120 ms sleeps inside loopTask "
+        "(EspNowService.cpp:239-245): for ~720 ms the receive ring is not drained (8 slots, "
+        "7 usable: later frames are dropped) and the 500 ms motion deadman and the lease are "
+        "not checked, so a drive command outlives its sender by up to ~1.2 s",
+        "the same flashes are stepped by EspNowService::tick from the elapsed time (no sleep), "
+        "so the ring, the deadman and the lease keep running during a BLINK",
+        "services/net/espnow_service.py"),
+    "h21": FixInfo(
+        "H21",
+        "WiFiLib's udp_tx sends its UDP packets while holding a critical section "
+        "(WiFiLib.cpp:187-194): each sendto runs with interrupts masked and the other core "
+        "spinning on the mux (reachable only in the seed-udp profile)",
+        "the packets are built and the destination copied inside the section; they are sent "
+        "after it",
+        "services/wifi_lib.py"),
 }
 """The fix options as data: name -> hazard, problem, change, files."""
 
@@ -151,6 +168,8 @@ class FirmwareFixes:
     h24: bool = _opt("h24")
     h8: bool = _opt("h8")
     h15: bool = _opt("h15")
+    h16: bool = _opt("h16")
+    h21: bool = _opt("h21")
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

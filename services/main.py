@@ -223,7 +223,7 @@ class Firmware:
         self.ws = WebWS(pad_ambiguous=fixes.h24, lock_clients=fixes.h8,
                         lock_callbacks=fixes.h15)
         self.wifi = WiFiService()
-        self.wifi_glue = WiFiGlue(WiFiLib(), self.pose, self.projector, self.lidar) \
+        self.wifi_glue = WiFiGlue(WiFiLib(fixes), self.pose, self.projector, self.lidar) \
             if profile.legacy_udp else None
         self.chime = DroidChime()
         self.camera = CameraService(fixes)
@@ -231,7 +231,7 @@ class Firmware:
         self.apriltag = AprilTagService()
         self.cv_inert: dict[str, InertConsumer] = {}
         self.calib = CalibService()
-        self.espnow = EspNowService()
+        self.espnow = EspNowService(fixes)
         self.portal = ConfigPortalService(self)
         self.sd = SDCardDriver()
         self.sleep_entry_in_progress: Shared[bool] = Shared("g_sleepEntryInProgress", False)

@@ -18,7 +18,8 @@ layouts the host UIs still decode); both tasks on core 1, with the other service
 ``start``'s own Wi-Fi bring-up (the ``wifi`` task with the BugBotNet credentials and static
 IPs, whose values the spec does not give) is not ported, so its AP/STA/mDNS lines never print.
 H21 is reproduced: the packet is built and sent while ``mux_`` is held, so each send's cost
-runs with interrupts masked on core 1.
+runs with interrupts masked on core 1; fix ``h21`` builds the packets inside the section and
+sends them after it.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from emu.freertos import (
 )
 from emu.udp_net import udp_bind
 from services.costs import Cost
+from services.fixes import FAITHFUL, FirmwareFixes
 from services.net.ws_packets import LidarPacket, PosePacket
 from services.util.c_printf import serial_printf
 from services.util.task_util import CreateTaskPSRAM
@@ -72,7 +74,8 @@ LidarGetter = Callable[[list[Any]], bool]  # out: row, vmask, hz, xw[8], yw[8]
 class WiFiLib:
     """The legacy UDP telemetry: register listener and periodic PosePkt/LidarPkt sender."""
 
-    def __init__(self) -> None:
+    def __init__(self, fixes: FirmwareFixes = FAITHFUL) -> None:
+        self.fixes = fixes
         self.mux_ = portMUX_TYPE("WiFiLib.mux_")
         self.get_pose: PoseGetter | None = None
         self.get_lidar: LidarGetter | None = None
@@ -124,19 +127,26 @@ class WiFiLib:
             have_lidar = self.get_lidar is not None and self.get_lidar(lidar)
             portENTER_CRITICAL(self.mux_)  # H21: the sends below run inside this section
             dest = self.dest_
+            out: list[bytes] = []
             if dest is not None and have_pose:
                 _cost("udp.pose_pkt")
-                pkt = PosePacket(self.pose_seq_, millis(), pose[0], pose[1], pose[2]).pack()
+                out.append(PosePacket(self.pose_seq_, millis(), pose[0], pose[1],
+                                      pose[2]).pack())
                 self.pose_seq_ += 1
-                self._send(dest, pkt)
+                if not self.fixes.h21:
+                    self._send(dest, out.pop())
             if dest is not None and have_lidar:
                 _cost("udp.lidar_pkt")
                 row, vmask, hz, xw, yw = lidar
-                pkt = LidarPacket(self.lidar_seq_, millis(), row, vmask, hz, tuple(xw),
-                                  tuple(yw)).pack()
+                out.append(LidarPacket(self.lidar_seq_, millis(), row, vmask, hz, tuple(xw),
+                                       tuple(yw)).pack())
                 self.lidar_seq_ += 1
-                self._send(dest, pkt)
+                if not self.fixes.h21:
+                    self._send(dest, out.pop())
             portEXIT_CRITICAL(self.mux_)
+            for pkt in out:  # fix h21: the packets built inside, sent after the section
+                assert dest is not None
+                self._send(dest, pkt)
 
     def _send(self, dest: tuple[str, int], pkt: bytes) -> None:
         _cost("udp.sendto")

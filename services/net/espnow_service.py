@@ -11,7 +11,10 @@ handles each frame, then runs the 500 ms motion deadman, the 10 s lease and the 
 Session rules as protocol-ws.md lists them: ownership by source MAC; a wrong key gets
 AUTH_FAIL(0) at most once per second per sender; COMMAND/HEARTBEAT/RELEASE from a MAC that is
 not the owner get AUTH_FAIL(2); the session token is issued but never checked; any COMMAND
-renews lease and deadman, HEARTBEAT only the lease; BLINK blocks loopTask about 720 ms (H16).
+renews lease and deadman, HEARTBEAT only the lease; BLINK blocks loopTask about 720 ms (H16;
+fix ``h16`` steps the same flashes from `tick` instead, so the ring, the deadman and the lease
+keep running). The ring's unordered head publication (H16's "possible" part) cannot reorder on
+the emulator's sequentially consistent memory, so it is not reproduced.
 
 Not ported, each named where it happens: ScriptService (SCRIPT_BEGIN/CHUNK/RUN/STOP are
 dropped: the MicroPython VM and its `ScriptTask` are out of this port), PHOTO (reserved,
@@ -40,6 +43,7 @@ from emu.freertos import cpu_us
 from emu.kernel import current_kernel
 from services.config.app_config import consumer_espnow_channel, consumer_hex_id
 from services.costs import Cost
+from services.fixes import FAITHFUL, FirmwareFixes
 from services.net.espnow_protocol import (
     AUTH_TYPES,
     FW_VERSION,
@@ -101,7 +105,11 @@ def _mac_colon(mac: bytes) -> str:
 class EspNowService:
     """EspNowService.cpp: radio start, the receive ring, the session and its timers."""
 
-    def __init__(self) -> None:
+    def __init__(self, fixes: FirmwareFixes = FAITHFUL) -> None:
+        self.fixes = fixes
+        self.blink_start_ms_: int | None = None  # fix h16: the sequence tick advances
+        self.blink_step_ = -1
+        self.blink_restore_: tuple[int, int, int] = (0, 0, 0)
         self.device_id_ = bytes(8)
         self.pairing_key_ = bytes(8)
         self.channel_ = 1
@@ -182,6 +190,8 @@ class EspNowService:
             if slot is not None:
                 self._handle(*slot)
         now = millis()
+        if self.blink_start_ms_ is not None:
+            self._blink_advance(now)
         if self.owner_ is not None and self.motion_active_ \
                 and now - self.last_cmd_ms_ > DEADMAN_MS:
             self._stop_motion()
@@ -292,6 +302,10 @@ class EspNowService:
         Serial.println("[ESPNOW] BLINK")
         act = self.actuators
         before = act.led_rgb() if act is not None else (0, 0, 0)
+        if self.fixes.h16:  # fix h16: the same flashes, stepped by tick without blocking
+            self.blink_start_ms_, self.blink_step_, self.blink_restore_ = millis(), -1, before
+            self._blink_advance(millis())
+            return
         for _ in range(BLINK_TIMES):
             if act is not None:
                 act.set_led(*WHITE)
@@ -301,6 +315,22 @@ class EspNowService:
             delay(BLINK_OFF_MS)
         if act is not None:
             act.set_led(*before)
+
+    def _blink_advance(self, now: int) -> None:
+        """Fix h16: show the flash step ``now`` falls in; restore the LED after the last."""
+        start = self.blink_start_ms_
+        assert start is not None
+        step = (now - start) // BLINK_ON_MS
+        if step == self.blink_step_:
+            return
+        self.blink_step_ = step
+        act = self.actuators
+        if step >= 2 * BLINK_TIMES:
+            self.blink_start_ms_ = None
+            if act is not None:
+                act.set_led(*self.blink_restore_)
+        elif act is not None:
+            act.set_led(*(WHITE if step % 2 == 0 else (0, 0, 0)))
 
     def _command(self, src: bytes, payload: bytes) -> None:
         """A COMMAND from the owner (EspNowService.cpp:288-422)."""

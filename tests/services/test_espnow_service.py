@@ -59,9 +59,10 @@ class Session:
     """One ESP-NOW boot with a scripted dongle; motion commands sampled at each instant."""
 
     def __init__(self, tmp: Path, plan: list[tuple[float, EspNowMessage]], until_ms: float,
-                 raw: list[tuple[float, bytes]] = ()) -> None:
+                 raw: list[tuple[float, bytes]] = (), fixes: FirmwareFixes | None = None) -> None:
         sc = dataclasses.replace(default_scenario(), timeline=(), duration_ms=until_ms)
-        self.robot = build_robot(sc, fs_root=provisioned_fs(tmp), profile="shipped")
+        self.robot = build_robot(sc, fs_root=provisioned_fs(tmp), profile="shipped",
+                                 fixes=fixes)
         k = self.robot.kernel
         dongle: Dongle = k.hw["espnow_dongle"]
         for t, m in plan:
@@ -69,6 +70,7 @@ class Session:
         for t, data in raw:
             k.hw["espnow"].transmit(data, A, at_ms=t)
         self.cmd: list[tuple[float, tuple[float, float, float]]] = []
+        self.led: list[tuple[float, tuple[int, int, int]]] = []
         step = 10.0
         t = step
         while t <= until_ms:
@@ -76,6 +78,9 @@ class Session:
             fw = self.robot.app.firmware
             if fw is not None:
                 self.cmd.append((t, fw.motion.get_last_vec_cmd()))
+                act = getattr(fw, "actuators", None)  # ActuatorService, when the boot has one
+                if act is not None:
+                    self.led.append((t, act.led_rgb()))
             t += step
         self.log = lines(self.robot)
 
@@ -264,3 +269,21 @@ def test_scenario_provisions_espnow_and_drives_the_robot() -> None:
         assert robot.app.firmware.motion.get_last_vec_cmd() == (0.0, 0.0, 0.0)
     finally:
         robot.close()
+
+
+@pytest.mark.parametrize("fix", [False, True])
+def test_blink_with_and_without_fix_h16(tmp_path: Path, fix: bool) -> None:
+    plan = [(1500.0, msg("claim")), (1600.0, msg("command", "drive_vec", 0.5, 0.0, 0.0)),
+            (1700.0, msg("blink")), (1800.0, msg("probe"))]
+    s = Session(tmp_path, plan, 2700.0, fixes=FirmwareFixes(h16=fix))
+    stop = s.first_stop_after(1610)
+    probe_ack = [t for t, _ in replies(s.robot, A, MsgType.PROBE_ACK)]
+    whites = [t for t, c in s.led if c == (255, 255, 255)]
+    if s.led:  # the LED is observable where ActuatorService is ported: 3 flashes either way
+        assert whites and 1700 <= whites[0] <= 1720 and whites[-1] < 2420
+    if fix:
+        assert 2100 <= stop <= 2130  # the deadman keeps its 500 ms
+        assert near(probe_ack, [1800])
+    else:
+        assert stop >= 2410  # after the 720 ms of sleeps (H16)
+        assert len(probe_ack) == 1 and probe_ack[0] >= 2410

@@ -11,6 +11,7 @@ import pytest
 from emu.hooks import Monitor
 from emu.udp_net import UdpNet
 from robot.assembly import build_robot
+from services.fixes import FirmwareFixes
 from services.net.ws_codec import decode_outgoing
 from services.net.ws_packets import LidarPacket, PosePacket
 from services.wifi_lib import RX_PORT, TX_PORT
@@ -38,13 +39,14 @@ class SendsInCritical(Monitor):
             self.sends.append(bool(self.held.get(core if isinstance(core, int) else 1)))
 
 
-def run(profile: str) -> tuple[Any, UdpNet, SendsInCritical]:
+def run(profile: str, fixes: FirmwareFixes | None = None,
+        end_ms: float = END_MS) -> tuple[Any, UdpNet, SendsInCritical]:
     mon = SendsInCritical()
-    sc = dataclasses.replace(default_scenario(), timeline=(), duration_ms=END_MS)
-    robot = build_robot(sc, profile=profile, monitors=[mon])
+    sc = dataclasses.replace(default_scenario(), timeline=(), duration_ms=end_ms)
+    robot = build_robot(sc, profile=profile, monitors=[mon], fixes=fixes)
     udp = robot.kernel.hw["udp"] = UdpNet(robot.kernel)
     udp.host_send(RX_PORT, b"hello", HOST, at_ms=REGISTER_MS)
-    robot.run(until_ms=END_MS)
+    robot.run(until_ms=end_ms)
     return robot, udp, mon
 
 
@@ -80,6 +82,17 @@ def test_sends_run_inside_the_critical_section_h21(seed_udp: Any) -> None:
     _, udp, mon = seed_udp
     assert mon.sends and len(mon.sends) == len(udp.sent_to(TX_PORT))
     assert all(mon.sends)  # WiFiLib.cpp:187-194: sendto with WiFiLib.mux_ held
+
+
+def test_fix_h21_sends_after_the_critical_section() -> None:
+    robot, udp, mon = run("seed-udp", FirmwareFixes(h21=True), end_ms=3600.0)
+    try:
+        sent = udp.sent_to(TX_PORT)
+        assert len(sent) >= 20 and len(mon.sends) == len(sent) and not any(mon.sends)
+        assert all(isinstance(decode_outgoing(d.data), PosePacket) for d in sent
+                   if len(d.data) == 20)
+    finally:
+        robot.close()
 
 
 def test_shipped_and_seed_never_start_wifilib() -> None:
