@@ -9,8 +9,11 @@ Wire, the GPIO/ADC pins and ``emu.net``.
 Not ported (out of this part's scope) and replaced by stubs or skipped, each noted where it
 happens: ActuatorService (servos, buzzer, LED), DroidChime's sound and LED (a stub `chime` task
 keeps its queue and step timing), CameraService (a stub `cam` task keeps the boot-time suspend
-handshake), the camera HTTP server, CV services, CalibService, MIDI, mDNS, the config portal,
-ESP-NOW, and the sleep paths (firmware-tasks.md section 7).
+handshake), the camera HTTP server, CV services, CalibService, MIDI, mDNS, ScriptService,
+and the sleep paths (firmware-tasks.md section 7). The ESP-NOW mode
+(services/net/espnow_service.py), the config portal (services/config/config_portal_service.py),
+DiagService (the serial shell, services/diag_service.py), SDCardDriver and the seed-udp
+profile's WiFiLib/WiFiGlue are ported.
 """
 
 from __future__ import annotations
