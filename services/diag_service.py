@@ -10,7 +10,8 @@ ends a line (256 characters kept), and each trimmed line is one command: ``list`
 ``regenerate_key``, ``espnow_off``, ``flash``, ``camera_on``/``camera_off`` and ``temp``, with
 the lines serial-log.md lists (services/config/config_shell.py holds the parsing and texts).
 Its hazards: flash writes from ``save``/``key=value`` stall both cores (H22c), ``camera_off``
-blocks loop up to 5 s (H23), and it edits ``runtimeCfg`` unlocked (H14). No task is created, so
+blocks loop up to 5 s (H23), and it edits ``runtimeCfg`` unlocked (H14; fix ``h14`` edits and
+saves under services/config/config_lock.py's mutex). No task is created, so
 the seed profile's DiagService is this shell too (the seed's PoseBus read by DiagService has no
 firmware counterpart and no Serial line to print, so nothing is added).
 """
@@ -23,6 +24,7 @@ from emu.arduino import Serial, delay
 from emu.espnow_air import esp_wifi_get_mac
 from emu.freertos import esp_restart
 from emu.kernel import current_kernel
+from services.config.config_lock import NO_LOCK
 from services.config.config_shell import (
     SerialLineReader,
     ShellCommandKind,
@@ -37,6 +39,10 @@ from services.config.config_shell import (
 from services.config.config_shell import shell_line as shell_text
 
 SHELL_RESTART_MS = 50
+CONFIG_WRITERS = frozenset({ShellCommandKind.SAVE, ShellCommandKind.RELOAD, ShellCommandKind.SET,
+                            ShellCommandKind.ESPNOW_INIT, ShellCommandKind.REGENERATE_KEY,
+                            ShellCommandKind.ESPNOW_OFF})
+"""The commands that edit or save the running config (H14)."""
 DIE_TEMP_C = 42.0  # emulation: a fixed die temperature for the `temp` command
 
 
@@ -62,14 +68,21 @@ class DiagService:
 
     def handle(self, line: str) -> None:
         """One serial command (main.cpp:947-1056), with the firmware's lines."""
-        fw = self.fw
         c = parse_shell_line(line)
+        if c.kind is ShellCommandKind.EMPTY:
+            return
+        self.lines += 1
+        if c.kind in CONFIG_WRITERS:  # fix h14: edit and save under the config mutex
+            with getattr(self.fw, "cfg_lock", NO_LOCK):
+                self._run(c)
+        else:
+            self._run(c)
+
+    def _run(self, c: Any) -> None:
+        fw = self.fw
         K = ShellCommandKind
         cfg = fw.runtime_cfg
         say = Serial.println
-        if c.kind is K.EMPTY:
-            return
-        self.lines += 1
         if c.kind is K.LIST:
             for out in format_config_list(cfg):
                 say(out)

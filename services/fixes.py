@@ -125,6 +125,18 @@ FIXES: dict[str, FixInfo] = {
         "WebWS assigns each callback under a callback mutex, and async_tcp copies the callback "
         "under the same mutex before calling the copy",
         "services/net/web_ws.py"),
+    "h14": FixInfo(
+        "H14",
+        "the config portal copies the running config, saves all four files and assigns the "
+        "copy in async_tcp while the serial shell edits the same config in place and saves it "
+        "in loopTask, with no lock: the two saves interleave file by file, so a portal change "
+        "that answered 'saved' can be overwritten by the shell's older copy and is gone after "
+        "the reboot",
+        "the shell's config-writing commands and the portal's POST each run their whole edit "
+        "and save under one config mutex (services/config/config_lock.py); the WebSocket "
+        "motion toggles are not covered",
+        "services/config/config_lock.py, services/diag_service.py, "
+        "services/config/config_portal_service.py"),
     "h16": FixInfo(
         "H16",
         "ESP-NOW BLINK flashes the LED with six 120 ms sleeps inside loopTask "
@@ -168,6 +180,7 @@ class FirmwareFixes:
     h24: bool = _opt("h24")
     h8: bool = _opt("h8")
     h15: bool = _opt("h15")
+    h14: bool = _opt("h14")
     h16: bool = _opt("h16")
     h21: bool = _opt("h21")
 

@@ -56,6 +56,7 @@ from services.calib_service import CalibService
 from services.camera_api import CameraAPI
 from services.camera_service import CameraService
 from services.config.app_config import AppConfig
+from services.config.config_lock import ConfigLock
 from services.config.config_portal_service import ConfigPortalService
 from services.config.config_service import ConfigService
 from services.config.littlefs import FsFault, FsFaults, LittleFS
@@ -236,6 +237,7 @@ class Firmware:
         self.calib = CalibService()
         self.espnow = EspNowService(fixes)
         self.portal = ConfigPortalService(self)
+        self.cfg_lock = ConfigLock(fixes.h14)  # fix h14 only: the firmware has no such lock
         self.sd = SDCardDriver()
         self.sleep_entry_in_progress: Shared[bool] = Shared("g_sleepEntryInProgress", False)
         self.net_ok = False

@@ -5,7 +5,8 @@ form POST would save. `ConfigPortalService` is the service setup() attaches to t
 (main.cpp:690-691, Wi-Fi mode only: ESP-NOW mode starts no server): its handlers run in
 ``async_tcp`` (firmware-tasks.md section 5) and give (status, content type, body). A POST saves
 all four files; on failure 500 text/plain and the running config unchanged; on success the
-running config is replaced (a whole-struct assignment under no lock, H14), 200 JSON, and the
+running config is replaced (a whole-struct assignment under no lock, H14; fix ``h14``: under
+services/config/config_lock.py's mutex, with the serial shell), 200 JSON, and the
 ``cfg_reboot`` task (no affinity, priority 1, 2048 bytes, internal RAM; firmware-tasks.md
 section 1 row 9) restarts the chip 1200 ms later, so the reply goes out first. Each handler's
 CPU cost is charged in async_tcp (the page is a ~16 KB string, H22a); the page's HTML is the
@@ -20,6 +21,7 @@ from typing import Any
 
 from services.config.app_config import ARENA, MOTION, SYSTEM, WIFI, AppConfig, KeySpec, ValueType
 from services.config.c_numbers import ascii_lower, c_trim
+from services.config.config_lock import NO_LOCK
 from services.config.config_values import TRUE_WORDS, convert, format_value
 from services.config.littlefs import LittleFS
 from services.costs import Cost
@@ -178,10 +180,11 @@ class ConfigPortalService:
         from emu.freertos import xTaskCreate
         _cost("portal.post")
         fw = self.fw
-        new = apply_post(fw.runtime_cfg, params)
-        if not fw.cfg_svc.save_all(new):
-            return 500, "text/plain", SAVE_FAILED_TEXT
-        fw.runtime_cfg = new
+        with getattr(fw, "cfg_lock", NO_LOCK):  # fix h14: copy, save, assign under the mutex
+            new = apply_post(fw.runtime_cfg, params)
+            if not fw.cfg_svc.save_all(new):
+                return 500, "text/plain", SAVE_FAILED_TEXT
+            fw.runtime_cfg = new
         self.saves += 1
         xTaskCreate(_cfg_reboot, "cfg_reboot", CFG_REBOOT_STACK, None, CFG_REBOOT_PRIO, None)
         return 200, "application/json", POST_OK_JSON

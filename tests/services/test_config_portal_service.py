@@ -1,6 +1,7 @@
 """ConfigPortalService in virtual time: GET /api/config, a POST whose save fails (500, config
 unchanged, no reboot), a POST that saves all four files and reboots 1200 ms after its reply via
-the cfg_reboot task, and the next boot running the saved values; ESP-NOW mode serves nothing."""
+the cfg_reboot task, and the next boot running the saved values; ESP-NOW mode serves nothing;
+H14 (a POST during the serial shell's save loses its change) and its fix h14."""
 
 from __future__ import annotations
 
@@ -10,11 +11,13 @@ from typing import Any
 
 import pytest
 
+from emu.arduino import feed_serial
 from emu.hooks import Monitor
 from robot.assembly import build_robot
 from robot.http_routes import HttpReply, Port80
 from robot.live_net import HttpRequest, LiveNet
 from services.config.config_portal_service import POST_OK_JSON
+from services.fixes import FirmwareFixes
 from world.scenario import default_scenario
 
 FAIL_MS, POST_MS, END_MS = 3000.0, 3500.0, 6500.0
@@ -32,11 +35,12 @@ class Tasks(Monitor):
 class Portal:
     """A robot whose port 80 is served (as `serve` does), with the replies and their times."""
 
-    def __init__(self, fs_root: Any = None, duration_ms: float = END_MS) -> None:
+    def __init__(self, fs_root: Any = None, duration_ms: float = END_MS,
+                 fixes: FirmwareFixes | None = None) -> None:
         self.tasks = Tasks()
         sc = dataclasses.replace(default_scenario(), timeline=(), duration_ms=duration_ms)
         kw = {} if fs_root is None else {"fs_root": fs_root}
-        self.robot = build_robot(sc, profile="shipped", monitors=[self.tasks], **kw)
+        self.robot = build_robot(sc, profile="shipped", monitors=[self.tasks], fixes=fixes, **kw)
         k = self.k = self.robot.kernel
         self.replies: dict[int, tuple[float, HttpReply]] = {}
         self.refused: list[int] = []
@@ -125,5 +129,31 @@ def test_espnow_mode_serves_no_portal(tmp_path: Any) -> None:
         p.robot.run(until_ms=3000.0)
         assert p.refused == [1] and not p.replies
         assert not p.robot.app.firmware.portal.attached()
+    finally:
+        p.robot.close()
+
+
+@pytest.mark.parametrize("fix", [False, True])
+def test_post_during_a_serial_save_h14(fix: bool) -> None:
+    """The shell sets boot_delay_ms and saves (loopTask); 20 ms later a POST sets
+    telemetry_rate_hz (async_tcp preempts between the shell's file writes). Faithful: the
+    portal saves and answers first, then the shell's older copy overwrites system.cfg, so the
+    next boot runs telemetry 5 although the portal said "saved"; fix h14: both changes stay."""
+    p = Portal(duration_ms=6000.0, fixes=FirmwareFixes(h14=fix))
+    try:
+        feed_serial(p.k, "boot_delay_ms=250\n", at_ms=3000.0)
+        p.request(1, 3020.0, "POST", "/api/config",
+                  b"telemetry_rate_hz=10&ap_ssid=bugbot_setup&ap_password=bugbot123")
+        p.robot.run(until_ms=6000.0)
+        assert p.replies[1][1].body == POST_OK_JSON.encode()
+        system = (p.robot.fs_root / "config" / "system.cfg").read_text()
+        after = [s for t, s in p.lines() if t > 4000]
+        assert "boot_delay_ms=250" in system
+        if fix:
+            assert "telemetry_rate_hz=10" in system
+            assert "[CONFIG] system bootDelay=250 logToSd=0 telemetry=10 ui=10" in after
+        else:
+            assert "telemetry_rate_hz=5" in system  # the portal's saved change is lost
+            assert "[CONFIG] system bootDelay=250 logToSd=0 telemetry=5 ui=10" in after
     finally:
         p.robot.close()
