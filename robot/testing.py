@@ -35,7 +35,7 @@ class Reply:
 
 
 @contextlib.contextmanager
-def served(fixes: tuple[str, ...] = ("h2",), *, ui_dir: str | None = None,
+def served(fixes: tuple[str, ...] = ("h2", "h25"), *, ui_dir: str | None = None,
            record: str | None = None, speed: float = 1.0, fast_boot_ms: int = BOOTED_MS,
            seed: int | None = None, scenario_text: str | None = None) -> Iterator[LiveServer]:
     """A live robot on free 127.0.0.1 ports (debug port on), booted to ``fast_boot_ms``."""

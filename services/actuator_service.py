@@ -3,14 +3,18 @@
 Setters run in whatever task calls them (loopTask: battery LED, MIDI; async_tcp: WebSocket
 text; chime: cues) and share the remembered state and the hardware with no lock (H17): the
 state is instrumented. With auto peripheral power on, a servo or buzzer action switches the
-rail on if it is off and sleeps `peripheral_power_on_settle_ms` in the calling task (it does not
-ask motion to re-initialise the PCA9685: only the loop's gating and motion commands do); every
+rail on if it is off and sleeps `peripheral_power_on_settle_ms` in the calling task. It does not
+ask motion to re-initialise the PCA9685 (only the loop's gating and motion commands do), so a
+rail it switched on leaves the PCA9685 in its power-on sleep and the motors dead until the next
+power cycle (H25: a chime on a client's connect after the rail idled off, when the chime task
+runs before loop's gating; fix h25 passes `on_rail_on`, motion's signalPowerRestored). Every
 servo, buzzer and LED call but `buzzer_off` records "last use". The LED lock (taken by the
 chime) and the WebSocket LED gate are flags the main loop's USB battery pulse reads.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from emu.arduino import delay, millis
@@ -52,15 +56,19 @@ class ActuatorService:
         self.auto_power = True
         self.idle_timeout_ms = 1200
         self.settle_ms = 12
+        self.on_rail_on: Callable[[], None] | None = None  # fix h25
 
     # ---- start-up -------------------------------------------------------------------------
     def configure_auto_power(self, enabled: bool, idle_timeout_ms: int, settle_ms: int,
-                             power: BoardPowerLib | None) -> None:
-        """Copy the auto-power settings (main.cpp:610: once, at boot)."""
+                             power: BoardPowerLib | None,
+                             on_rail_on: Callable[[], None] | None = None) -> None:
+        """Copy the auto-power settings (main.cpp:610: once, at boot); ``on_rail_on`` (fix
+        h25) is called after this service switched the rail on."""
         self.auto_power = bool(enabled)
         self.idle_timeout_ms = int(idle_timeout_ms)
         self.settle_ms = int(settle_ms)
         self.power = power
+        self.on_rail_on = on_rail_on
 
     def begin(self) -> None:
         """Servos attached and at 90 degrees, buzzer attached and silent, LED cleared."""
@@ -78,6 +86,8 @@ class ActuatorService:
         if self.auto_power and p is not None and not p.system_enabled():
             p.set_system_enabled(True)
             delay(self.settle_ms)
+            if self.on_rail_on is not None:
+                self.on_rail_on()
 
     def _mark_use(self) -> None:
         self.last_use_ms_ = millis()

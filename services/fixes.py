@@ -154,6 +154,18 @@ FIXES: dict[str, FixInfo] = {
         "the packets are built and the destination copied inside the section; they are sent "
         "after it",
         "services/wifi_lib.py"),
+    "h25": FixInfo(
+        "H25",
+        "an actuator setter switches the rail on itself (ActuatorService.cpp:67-73) without "
+        "asking motion to re-initialise the PCA9685; loop's gating then finds the rail on and "
+        "does not re-init either, so the PCA9685 stays in its power-on sleep and the motors do "
+        "not answer until the next power cycle: after the rail idled off, a WebSocket connect's "
+        "CONNECTED chime (or a servo/buzzer command) that runs before loop's gating leaves the "
+        "robot undrivable (found by the port, from svc-vision.md 9.2 and svc-motion-odom.md "
+        "2.6; not in firmware-locking.md, a consequence of H18's unlocked rail)",
+        "ActuatorService calls MotionService::signalPowerRestored after it switched the rail "
+        "on, as loop's gating does",
+        "services/actuator_service.py, services/main.py"),
 }
 """The fix options as data: name -> hazard, problem, change, files."""
 
@@ -178,6 +190,7 @@ class FirmwareFixes:
     h6: bool = _opt("h6")
     h7: bool = _opt("h7")
     h24: bool = _opt("h24")
+    h25: bool = _opt("h25")
     h8: bool = _opt("h8")
     h15: bool = _opt("h15")
     h14: bool = _opt("h14")

@@ -7,13 +7,14 @@ fresh ones); the LittleFS partition (``fs_root``) persists. Hardware is reached 
 Wire, the GPIO/ADC pins and ``emu.net``.
 
 Not ported (out of this part's scope) and replaced by stubs or skipped, each noted where it
-happens: ActuatorService (servos, buzzer, LED), DroidChime's sound and LED (a stub `chime` task
-keeps its queue and step timing), CameraService (a stub `cam` task keeps the boot-time suspend
-handshake), the camera HTTP server, CV services, CalibService, MIDI, mDNS, ScriptService,
+happens: CameraService (a stub `cam` task keeps the boot-time suspend
+handshake), the camera HTTP server, CV services, CalibService, mDNS, ScriptService,
 and the sleep paths (firmware-tasks.md section 7). The ESP-NOW mode
 (services/net/espnow_service.py), the config portal (services/config/config_portal_service.py),
 DiagService (the serial shell, services/diag_service.py), SDCardDriver and the seed-udp
-profile's WiFiLib/WiFiGlue are ported.
+profile's WiFiLib/WiFiGlue are ported. ActuatorService, DroidChime,
+the USB battery pulse and MidiService are ported (services/actuator_service.py,
+droid_chime.py, battery_led.py, midi_service.py).
 """
 
 from __future__ import annotations
@@ -38,19 +39,14 @@ from emu.arduino import (
 )
 from emu.freertos import (
     esp_restart,
-    pdMS_TO_TICKS,
     portMAX_DELAY,
-    uxQueueMessagesWaiting,
-    vQueueAddToRegistry,
     vTaskDelay,
-    xQueueCreate,
-    xQueueOverwrite,
-    xQueueReceive,
-    xQueueSend,
 )
 from emu.kernel import current_kernel
-from emu.shared import Shared, shared_field
+from emu.shared import Shared
+from services.actuator_service import ActuatorService
 from services.apriltag_service import AprilTagService
+from services.battery_led import BatteryLed
 from services.board_power_lib import BoardPowerLib
 from services.calib_service import CalibService
 from services.camera_api import CameraAPI
@@ -67,9 +63,18 @@ from services.costs import cost
 from services.cv_consumers import InertConsumer
 from services.diag_service import DiagService
 from services.drivers.sd_card_driver import SDCardDriver
+from services.droid_chime import (
+    CHIME_CALIB_START,
+    CHIME_CONNECTED,
+    CHIME_DISCONNECTED,
+    CHIME_LOW_BATTERY,
+    CHIME_STARTUP,
+    DroidChime,
+)
 from services.fixes import FAITHFUL, FirmwareFixes
 from services.lidar_projector import LidarProjector
 from services.lidar_service import LidarService
+from services.midi_service import MidiService
 from services.motion_service import MotionService
 from services.net.espnow_service import EspNowService
 from services.net.web_ws import WebWS
@@ -86,7 +91,6 @@ from services.pose_service import PoseService
 from services.profiles import PROFILES, FirmwareProfile, profile_of
 from services.scan_telemetry import ScanTelemetry
 from services.util.c_printf import serial_printf
-from services.util.task_util import CreateTaskPSRAM
 from services.wifi_glue import WiFiGlue
 from services.wifi_lib import WiFiLib
 from services.wifi_service import WiFiService
@@ -109,85 +113,6 @@ TAG_SIZE_MM = 37.5  # main.cpp:796 passes 37.5, not arena.cfg's tag_size_mm
 CAMERA_FOV_H_DEG = 66.0
 CAMERA_PORT = 81
 
-# ---------------------------------------------------------------------- DroidChime (stub)
-
-CHIME_STARTUP, CHIME_CONNECTED, CHIME_DISCONNECTED, CHIME_LOW_BATTERY = 0, 1, 2, 3
-CHIME_FOUND_OBJECT, CHIME_CALIB_START, CHIME_CALIB_DONE, CHIME_CALIB_ERROR = 4, 5, 6, 7
-CHIME_TAG_ID = 8
-
-CHIME_STEPS_MS: dict[int, tuple[int, ...]] = {
-    CHIME_STARTUP: (70, 55, 55, 25, 85, 18, 50, 140),
-    CHIME_CONNECTED: (60, 55, 85, 18, 80),
-    CHIME_DISCONNECTED: (80, 75, 100, 28, 140),
-    CHIME_LOW_BATTERY: (140, 110, 140, 110, 140, 70),
-    CHIME_FOUND_OBJECT: (50, 48, 38, 20, 55, 58, 22, 35, 100),
-    CHIME_CALIB_START: (75, 35, 75, 35, 180),
-    CHIME_CALIB_DONE: (65, 65, 65, 170),
-    CHIME_CALIB_ERROR: (80, 40, 80, 40, 180),
-    CHIME_TAG_ID: (65, 55),
-}
-"""Step durations of each chime sequence (svc-vision.md section 10.3)."""
-
-CHIME_SLICE_MS = 10
-TAG_CHIRP_MS = 3000
-
-
-class DroidChime:
-    """Stub of DroidChime: the 1-slot queue and the `chime` task's step timing, no sound/LED."""
-
-    stop_ = shared_field(False, name="DroidChime.stop_")
-
-    def __init__(self) -> None:
-        self.queue_: Any = None
-        self.task: Any = None
-        self.tag_ms_ = [0] * 16  # per-id chirp timers, 0 at boot
-        self.played: list[tuple[int, int]] = []  # (t_ns, event) when a sequence started
-
-    def begin(self) -> bool:
-        """Queue of one 16-bit item and the chime task (6144 B PSRAM, prio 1, core 1)."""
-        self.queue_ = xQueueCreate(1, 2)
-        if self.queue_ is None:
-            return False
-        vQueueAddToRegistry(self.queue_, "DroidChime.queue_")
-        out: list[Any] = [None]
-        ok = CreateTaskPSRAM(self._task, "chime", 6144, None, 1, 1, out)
-        self.task = out[0]
-        return ok
-
-    def play(self, event: int, data: int = 0) -> None:
-        """Interrupt what plays and replace anything pending."""
-        if self.queue_ is None:
-            return
-        self.stop_ = True
-        xQueueOverwrite(self.queue_, ((event & 0xFF) << 8) | (data & 0xFF))
-
-    def notify_tag_id(self, tag_id: int) -> None:
-        """Per-tag chirp: ids < 16, at most every 3 s per id, dropped if the slot is taken."""
-        now = millis()
-        if self.queue_ is None or tag_id >= 16 or now - self.tag_ms_[tag_id] < TAG_CHIRP_MS:
-            return
-        self.tag_ms_[tag_id] = now
-        xQueueSend(self.queue_, (CHIME_TAG_ID << 8) | tag_id, 0)
-
-    def _task(self, _arg: Any) -> None:
-        buf: list[Any] = [0]
-        k = current_kernel()
-        while True:
-            xQueueReceive(self.queue_, buf, portMAX_DELAY)
-            event = (buf[0] >> 8) & 0xFF
-            self.stop_ = False
-            self.played.append((k.now_ns, event))
-            for step in CHIME_STEPS_MS.get(event, ()):
-                cost("chime.step")
-                left = step
-                while left > 0 and not self.stop_ and uxQueueMessagesWaiting(self.queue_) == 0:
-                    chunk = min(CHIME_SLICE_MS, left)
-                    vTaskDelay(pdMS_TO_TICKS(chunk))
-                    left -= chunk
-                if self.stop_ or uxQueueMessagesWaiting(self.queue_):
-                    break
-
-
 # ---------------------------------------------------------------------- the firmware
 
 
@@ -196,10 +121,10 @@ class Firmware:
 
     # slots: many attributes; see emu.kernel.Kernel.__slots__ (CPython's fast attribute paths)
     __slots__ = (
-        "actuator_last_use_ms", "apriltag", "calib", "camera", "camera_api", "cfg_loaded",
+        "actuators", "apriltag", "battery_led", "calib", "camera", "camera_api", "cfg_loaded",
         "cfg_svc", "chime", "cv_inert", "deb_raw",
         "deb_since_ms", "espnow_mode", "fixes", "fs", "i2c_devices", "last_low_batt_ms",
-        "last_power_log_ms", "lidar", "loop_count", "motion", "net_ok", "occ_map", "odom",
+        "last_power_log_ms", "lidar", "loop_count", "midi", "motion", "net_ok", "occ_map", "odom",
         "pose", "pose_svc", "power", "profile", "projector", "recovery_clocks", "runtime_cfg",
         "setup_done_ms", "shell",
         "sleep_entry_in_progress", "usb_state", "wifi", "ws",
@@ -229,7 +154,10 @@ class Firmware:
         self.wifi = WiFiService()
         self.wifi_glue = WiFiGlue(WiFiLib(fixes), self.pose, self.projector, self.lidar) \
             if profile.legacy_udp else None
+        self.actuators = ActuatorService()
         self.chime = DroidChime()
+        self.midi = MidiService()
+        self.battery_led = BatteryLed()
         self.camera = CameraService(fixes)
         self.camera_api = CameraAPI(self.camera)
         self.apriltag = AprilTagService()
@@ -245,7 +173,6 @@ class Firmware:
         self.i2c_devices: list[int] = []
         self.recovery_clocks = 0
         self.diag = DiagService(self)
-        self.actuator_last_use_ms = 0
         self.last_power_log_ms = 0
         self.last_low_batt_ms = 0
         self.usb_state: bool | None = None
@@ -282,11 +209,17 @@ class Firmware:
             Serial.println("[BugBot] Entering deep sleep immediately")
             self.deep_sleep()
             return
-        # step 9: ActuatorService.begin (servos 90 deg, buzzer off, LED off) is not ported; its
-        # "last use" time is kept because the loop's rail gating reads it
-        self.actuator_last_use_ms = millis()
-        self.chime.begin()
+        # step 9: actuators (auto-power copied at boot), WS LED writes on, the chime task
+        s = cfg.system
+        self.actuators.configure_auto_power(
+            s.auto_peripheral_power, s.peripheral_idle_timeout_ms,
+            s.peripheral_power_on_settle_ms, self.power,
+            self.motion.signal_power_restored if self.fixes.h25 else None)  # fix h25
+        self.actuators.begin()
+        self.actuators.set_ws_led_enabled(True)
+        self.chime.begin(self.actuators)
         self.usb_log()  # the first USB-state check prints "usb init"
+        self.update_battery_led(millis())
         serial_printf("[BugBot] USB present(raw): %s\n",
                       "YES" if self.power.usb_present() else "NO")
         serial_printf("[BugBot] Battery estimate: %.2f V\n", self.power.battery_volts())
@@ -465,7 +398,8 @@ class Firmware:
         else:
             if not s.midi_enabled:
                 Serial.println("[MIDI] disabled by config")
-            # MidiService is not ported: its three start lines are absent
+            else:
+                self.midi.begin(self.motion, self.actuators)
             if w.mdns_enabled:
                 mdns_up = True  # mDNS is not emulated: MDNS.begin succeeds
                 serial_printf("[BugBot] mDNS ready: http://%s.local/config\n", w.hostname)
@@ -553,7 +487,7 @@ class Firmware:
                 changed = True
             if changed:
                 self.motion.configure(m)  # not saved (H14: copied while motion reads it)
-            # servo/buzzer/LED keys go to ActuatorService, which is not ported
+            self.actuators.apply_ws_settings(cmd)  # handleWsText: servo1/2, buzzer, r+g+b
 
     # ---- loop (main.cpp:1079-1203) --------------------------------------------------------
     def loop(self) -> None:
@@ -588,7 +522,8 @@ class Firmware:
             self.power.set_system_enabled(True)
             self.motion.signal_power_restored()
             Serial.println("[BugBot] Re-enabled system power in loop")
-        self.usb_log()  # 4 (the USB battery-LED pulse needs ActuatorService: not ported)
+        self.usb_log()  # 4
+        self.update_battery_led(now)
         if auto and not sleeping:
             self.auto_power(now)
         if now - self.last_power_log_ms > LOOP_TIMINGS.power_log_ms:
@@ -603,14 +538,13 @@ class Firmware:
         if self.motion.is_idle():  # 9: needs the sleep-quiesced flag: never true here
             if now - self.motion.last_non_zero_cmd_ms_ > GYRO_RECAL_IDLE_MS:
                 self.odom.recalibrate_bias()
-        # 10: MIDI update (not ported)
+        self.midi.update()  # 10
         self.ws.poll()
         vTaskDelay(LOOP_DELAY_TICKS)
 
     def auto_power(self, now: int) -> None:
         """Rail wanted by motion, actuators or any WebSocket client; switch it accordingly."""
-        actuators = now - self.actuator_last_use_ms < \
-            self.runtime_cfg.system.peripheral_idle_timeout_ms
+        actuators = self.actuators.wants_peripheral_power(now)
         wanted = self.motion.wants_peripheral_power(now) or actuators \
             or self.ws.client_count() > 0
         on = self.power.system_enabled()
@@ -619,6 +553,13 @@ class Firmware:
             self.motion.signal_power_restored()
         elif not wanted and on:
             self.power.set_system_enabled(False)
+
+    def update_battery_led(self, now: int) -> None:
+        """The USB battery pulse (main.cpp:450-501; services/battery_led.py)."""
+        p = self.power
+        self.battery_led.update(now, self.actuators, p.usb_present(), self.ws.client_count(),
+                                self.ws.last_disconnect_ms(), self.midi.last_led_activity_ms(),
+                                p.battery_volts)
 
     def usb_log(self) -> None:
         """The USB-state check: "usb init" on the first call, then every change (no debounce)."""
@@ -644,7 +585,8 @@ class Firmware:
             return
         Serial.println("[BugBot] Sleep switch moved to SLEEP")
         Serial.println("[BugBot] scheduling minimal sleep boot")
-        # the LED off step needs ActuatorService (not ported)
+        self.actuators.led_off()
+        delay(SLEEP_RESTART_MS)
         current_kernel().hw.setdefault("rtc_slow_mem", {})["boot_to_sleep"] = True
         delay(SLEEP_RESTART_MS)
         esp_restart()

@@ -26,7 +26,8 @@ DRIVE_DIRS: dict[str, int] = {
 }
 FAULT_DEVICES = ("bus", "bmi270", "vl53l5cx", "pca9685")
 FAULT_KINDS = ("addr_nack", "data_nack", "timeout", "sda_stuck", "corrupt", "power_loss")
-COMMANDS = ("vector", "control", "text", "espnow", "serial")
+COMMANDS = ("vector", "control", "text", "espnow", "serial", "midi")
+MIDI_KINDS = ("note_on", "note_off", "cc", "pitch_bend")
 # ESP-NOW frames a host dongle sends (protocol-ws.md section 6) and the COMMAND sub-types
 ESPNOW_MSGS = ("probe", "blink", "claim", "command", "heartbeat", "release")
 ESPNOW_SUBS = ("drive", "drive_vec", "stop", "led", "servo", "buzzer", "read", "photo")
@@ -261,7 +262,21 @@ class SerialCommand:
     kind: ClassVar[str] = "serial"
 
 
-Command = VectorCommand | ControlCommand | TextCommand | EspNowMessage | SerialCommand
+@dataclass(frozen=True)
+class MidiCommand:
+    """A MIDI channel message from a host on the robot's AppleMIDI session (emu/midi_net.py):
+    ``number`` is the note or controller, ``value`` the velocity or controller value."""
+
+    midi: str
+    channel: int
+    number: int = 0
+    value: int = 0
+    bend: int = 0
+    kind: ClassVar[str] = "midi"
+
+
+Command = VectorCommand | ControlCommand | TextCommand | EspNowMessage | SerialCommand \
+    | MidiCommand
 
 
 class _AtTime:
@@ -473,11 +488,18 @@ TIMELINE_FIELDS = (
     _i("freq_hz", 0, ge=0, le=65535), Field("sensor", "str", None, choices=ESPNOW_SENSORS),
     Field("mac", "str", DEFAULT_DONGLE_MAC, max_len=17),
     Field("device_id", "str", None, max_len=16), Field("pairing_key", "str", None, max_len=16),
+    Field("midi", "str", None, choices=MIDI_KINDS), _i("channel", None, ge=1, le=16),
+    _i("number", None, ge=0, le=127), _i("value", None, ge=0, le=127),
+    _i("bend", None, ge=-8192, le=8191),
 )
+MIDI_KIND_KEYS = {"note_on": ("number", "value"), "note_off": ("number",),
+                  "cc": ("number", "value"), "pitch_bend": ("bend",)}
+"""The keys each MIDI message kind needs (note_off's value, the release velocity, may be given)."""
 ESPNOW_KEYS = ("msg", "sub", "dir", "speed", "long", "lat", "rot", "r", "g", "b", "servo",
                "angle", "freq_hz", "sensor", "mac", "device_id", "pairing_key")
 COMMAND_KEYS = {"vector": ("long", "lat", "rot"), "control": ("dir", "speed"), "text": ("text",),
-                "espnow": ESPNOW_KEYS, "serial": ("text",)}
+                "espnow": ESPNOW_KEYS, "serial": ("text",),
+                "midi": ("midi", "channel", "number", "value", "bend")}
 ESPNOW_SUB_KEYS = {"drive": ("dir", "speed"), "drive_vec": ("long", "lat", "rot"), "stop": (),
                    "led": ("r", "g", "b"), "servo": ("servo", "angle"), "buzzer": ("freq_hz",),
                    "read": ("sensor",), "photo": ()}
@@ -760,12 +782,31 @@ def _timeline(r: _Reader, raw: Any, duration_ms: float) -> tuple[TimelineEntry, 
             command = ControlCommand(v["dir"], v["speed"] or 0.0)
         elif cmd == "espnow":
             command = _espnow(r, path, item, v)
+        elif cmd == "midi":
+            command = _midi(r, path, item, v)
         else:
             if v["text"] is None:
                 r.fail(path + ("text",), _REQUIRED, f"required for cmd '{cmd}'")
             command = TextCommand(v["text"]) if cmd == "text" else SerialCommand(v["text"])
         entries.append(TimelineEntry(v["t_ms"], command))
     return tuple(entries)
+
+
+def _midi(r: _Reader, path: Path, item: dict[str, Any], v: dict[str, Any]) -> MidiCommand:
+    """One ``cmd = "midi"`` entry: the message kind, its channel and the keys of that kind."""
+    kind = v["midi"]
+    if kind is None:
+        r.fail(path + ("midi",), _REQUIRED, "required for cmd 'midi'")
+    if v["channel"] is None:
+        r.fail(path + ("channel",), _REQUIRED, "required for cmd 'midi'")
+    needed = MIDI_KIND_KEYS[kind]
+    allowed = needed + (("value",) if kind == "note_off" else ())
+    for key in ("number", "value", "bend"):
+        if key in needed and v[key] is None:
+            r.fail(path + (key,), _REQUIRED, f"required for midi '{kind}'")
+        if key not in allowed and key in item:
+            r.fail(path + (key,), item[key], f"not used by midi '{kind}'")
+    return MidiCommand(kind, v["channel"], v["number"] or 0, v["value"] or 0, v["bend"] or 0)
 
 
 def _espnow(r: _Reader, path: Path, item: dict[str, Any], v: dict[str, Any]) -> EspNowMessage:

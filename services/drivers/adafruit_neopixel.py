@@ -24,6 +24,7 @@ from emu.esp32_hal_rmt import (
 from emu.freertos import (
     cpu_us,
     portMAX_DELAY,
+    vQueueAddToRegistry,
     xSemaphoreCreateMutex,
     xSemaphoreGive,
     xSemaphoreTake,
@@ -46,6 +47,7 @@ def _show_mutex() -> Any:
     m = k.locals.get("Adafruit_NeoPixel.show_mutex")
     if m is None:
         m = k.locals["Adafruit_NeoPixel.show_mutex"] = xSemaphoreCreateMutex()
+        vQueueAddToRegistry(m, "Adafruit_NeoPixel show_mutex")
     return m
 
 

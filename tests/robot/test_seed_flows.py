@@ -226,7 +226,8 @@ def test_race_detectors_see_the_new_shared_state():
     """The camera's volatile flag handshake (H7) is a data race the detector reports (and stops
     the run on). With the known races accepted (H15 callbacks, H7 camera flags, the chime stop
     flag, H1 detector pointer, H12 BMI270 offset written by PoseService's correctYawRad, H5
-    command vector), the tag samples behind the two tagMux_ spinlocks race with nothing."""
+    command vector, H17 actuator state written by loopTask, async_tcp and the chime), the tag
+    samples behind the two tagMux_ spinlocks race with nothing."""
     from emu.detectors import default_detectors
     from emu.detectors.base import Accept
     sc = replace(default_scenario(), duration_ms=5500)
@@ -240,7 +241,7 @@ def test_race_detectors_see_the_new_shared_state():
         r.close()
     known = [web] + [Accept("race", site=f"services/{f}:*") for f in (
         "camera_service.py", "main.py", "apriltag_service.py", "drivers/bmi270_driver.py",
-        "motion_service.py")]
+        "motion_service.py", "droid_chime.py", "actuator_service.py")]
     r = build_robot(sc, fixes=FirmwareFixes(h2=True),
                     monitors=[default_detectors(accept=known)])
     try:
