@@ -15,7 +15,9 @@ consumer's `on_frame`); another mode -> no consumer, pause and wait for idle (10
 request cleared. `suspend` pauses, waits for idle, soft-resets the sensor and deinits; `resume`
 inits (not guarded against a running driver, H7). The flags are plain volatile data, instrumented.
 Fix options: h1 (a same-mode switch pauses the task and waits for idle before the swap), h7
-(resume does nothing when the camera already runs).
+(resume does nothing when the camera already runs), h7s (``OrderedCameraService``: the control
+calls serialised on a mutex, the flags std::atomic so the hand-off is ordered, and the idle flag
+cleared before a pause is requested, so a stale idle from an earlier pause is never taken).
 """
 
 from __future__ import annotations
@@ -35,11 +37,20 @@ from emu.esp_camera import (
     esp_camera_init,
     esp_camera_sensor_get,
 )
-from emu.freertos import pdMS_TO_TICKS, vTaskDelay, vTaskSuspend
+from emu.freertos import (
+    pdMS_TO_TICKS,
+    portMAX_DELAY,
+    vTaskDelay,
+    vTaskSuspend,
+    xSemaphoreCreateMutex,
+    xSemaphoreGive,
+    xSemaphoreTake,
+)
 from emu.shared import Shared, shared_field
 from services.costs import cost
 from services.fixes import FAITHFUL, FirmwareFixes
 from services.util.task_util import STACK_KB, CreateTaskPSRAM
+from services.util.volatile import atomic_field
 
 TASK_NAME = "cam"
 TASK_STACK = STACK_KB(48)
@@ -79,6 +90,12 @@ class CameraService:
     sleep_requested_ = shared_field(False, name="CameraService.sleepRequested_")
     idle_ = shared_field(False, name="CameraService.idle_")
     inited_ = shared_field(False, name="CameraService.inited_")
+
+    def __new__(cls, fixes: FirmwareFixes = FAITHFUL) -> CameraService:
+        """Fix h7s builds the ordered, serialised variant."""
+        if cls is CameraService and fixes.h7s:
+            cls = OrderedCameraService
+        return super().__new__(cls)
 
     def __init__(self, fixes: FirmwareFixes = FAITHFUL) -> None:
         self.fixes = fixes
@@ -272,3 +289,49 @@ class CameraService:
         """The capture loop's idle flag."""
         return bool(self.idle_)
 
+
+
+class OrderedCameraService(CameraService):
+    """Fix h7s (H7): the control calls (set_consumer, suspend, resume) take a control mutex, so
+    callers in three tasks cannot deinit and init the driver concurrently; the pause, idle and
+    initialised flags are std::atomic (a store releases what the task did before it, a load
+    acquires it), so what the caller or ``cam`` wrote before a flag change is ordered before
+    what the other does after seeing it; a pause request first clears the idle flag, so the
+    caller waits for an idle the task reports after seeing this request."""
+
+    sleep_requested_ = atomic_field(False, name="CameraService.sleepRequested_")
+    idle_ = atomic_field(False, name="CameraService.idle_")
+    inited_ = atomic_field(False, name="CameraService.inited_")
+
+    def __init__(self, fixes: FirmwareFixes = FAITHFUL) -> None:
+        super().__init__(fixes)
+        self.ctl_mtx_: Any = xSemaphoreCreateMutex()
+
+    def _lock(self) -> None:
+        xSemaphoreTake(self.ctl_mtx_, portMAX_DELAY)
+
+    def _unlock(self) -> None:
+        xSemaphoreGive(self.ctl_mtx_)
+
+    def set_consumer(self, nxt: Any) -> None:
+        self._lock()
+        try:
+            self.idle_ = False  # any wait for idle below sees one reported after this call
+            super().set_consumer(nxt)
+        finally:
+            self._unlock()
+
+    def suspend(self) -> bool:
+        self._lock()
+        try:
+            self.idle_ = False
+            return super().suspend()
+        finally:
+            self._unlock()
+
+    def resume(self) -> bool:
+        self._lock()
+        try:
+            return super().resume()
+        finally:
+            self._unlock()

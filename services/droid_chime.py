@@ -31,10 +31,10 @@ from emu.freertos import (
     xQueueSend,
 )
 from emu.kernel import current_kernel
-from emu.shared import shared_field
 from services.config.c_numbers import f32
 from services.util.c_float import to_uint32
 from services.util.task_util import CreateTaskPSRAM
+from services.util.volatile import volatile_field
 
 CHIME_STARTUP, CHIME_CONNECTED, CHIME_DISCONNECTED, CHIME_LOW_BATTERY = 0, 1, 2, 3
 CHIME_FOUND_OBJECT, CHIME_CALIB_START, CHIME_CALIB_DONE, CHIME_CALIB_ERROR = 4, 5, 6, 7
@@ -119,7 +119,10 @@ def steps_of(word: int) -> tuple[Step, ...]:
 class DroidChime:
     """The cue player: queue, stop flag, per-tag timers and the `chime` task."""
 
-    stop_ = shared_field(False, name="DroidChime.stop_")
+    # volatile bool (DroidChime.h:53): a word, nothing handed off through it (the cue goes
+    # through the queue); firmware-locking.md section 5: the race only lets an old sequence
+    # run until its next 10 ms chunk
+    stop_ = volatile_field(False, name="DroidChime.stop_")
 
     def __init__(self) -> None:
         self.queue_: Any = None

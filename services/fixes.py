@@ -70,8 +70,9 @@ FIXES: dict[str, FixInfo] = {
         "odom publishes yaw as PoseBus get -> modify -> update in two critical sections, so a "
         "second pose writer between them has its x/y overwritten",
         "odom publishes with PoseBus.update_yaw: read-modify-write in one critical section; "
-        "PoseService (seed profile), which replaces all three fields, publishes with one "
-        "PoseBus.update and no get",
+        "PoseService (seed profile), which replaces all three fields, publishes with no get, "
+        "its PoseBus.update reading the pose inside its one section (get -> modify -> update "
+        "merged), so neither writer writes back what it read in an earlier section",
         "services/core/pose_bus.py, services/odom_service.py, services/pose_service.py"),
     "h24": FixInfo(
         "H24",
@@ -166,6 +167,17 @@ FIXES: dict[str, FixInfo] = {
         "ActuatorService calls MotionService::signalPowerRestored after it switched the rail "
         "on, as loop's gating does",
         "services/actuator_service.py, services/main.py"),
+    "h7s": FixInfo(
+        "H7",
+        "camera control (setConsumer/suspend/resume) runs in three tasks with no mutual "
+        "exclusion, and the pause/idle handshake is volatile flags with no ordering: what cam "
+        "did before raising idle (the driver's frame, onFrame's buffers) is not ordered before "
+        "the caller's deinit or consumer swap, what the caller set up before clearing the pause "
+        "is not ordered before cam's next frame, and a sticky idle from an earlier pause can "
+        "be taken for the new one",
+        "CameraService's control calls take a control mutex; sleepRequested_, idle_ and "
+        "inited_ are std::atomic (seq_cst); a call that pauses the task first clears idle_",
+        "services/camera_service.py (OrderedCameraService)"),
 }
 """The fix options as data: name -> hazard, problem, change, files."""
 
@@ -193,6 +205,7 @@ class FirmwareFixes:
     h25: bool = _opt("h25")
     h8: bool = _opt("h8")
     h15: bool = _opt("h15")
+    h7s: bool = _opt("h7s")
     h14: bool = _opt("h14")
     h16: bool = _opt("h16")
     h21: bool = _opt("h21")

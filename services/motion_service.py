@@ -44,6 +44,7 @@ from services.costs import cost
 from services.drivers.motion_lib import MotionConfig, MotionLib
 from services.fixes import FAITHFUL, FirmwareFixes
 from services.util.task_util import STACK_KB, CreateTaskPSRAM
+from services.util.volatile import volatile_field
 
 TASK_NAME = "motion"
 TASK_STACK = STACK_KB(10)
@@ -108,8 +109,9 @@ class MotionService:
     """The motion task and its command interface (MotionService.h)."""
 
     needs_reinit_ = shared_field(False, name="MotionService.needsReinit_")
-    last_non_zero_cmd_ms_ = shared_field(0, name="MotionService.lastNonZeroCommandMs_")
-    last_cmd_rx_ms_ = shared_field(0, name="MotionService.lastCommandRxMs_")  # fix h4
+    # volatile uint32 words (MotionService.h:45-60): nothing is handed off through them
+    last_non_zero_cmd_ms_ = volatile_field(0, name="MotionService.lastNonZeroCommandMs_")
+    last_cmd_rx_ms_ = volatile_field(0, name="MotionService.lastCommandRxMs_")  # fix h4
     sleep_requested_ = shared_field(False, name="MotionService.sleepRequested_")
     idle_ = shared_field(False, name="MotionService.idle_")
 
@@ -165,16 +167,18 @@ class MotionService:
         L = f32(_clamp(longitudinal, -lin, lin))
         T = f32(_clamp(lateral, -lin, lin))
         R = f32(_clamp(rotational, -rot, rot))
-        self._store_cmd(L, T, R)
-        now = millis()
+        if self.fixes.h4:  # the deadman's receive time goes with the vector (one section, h5)
+            now = millis()
+            self._store_cmd(L, T, R, rx_ms=now)
+        else:
+            self._store_cmd(L, T, R)
+            now = millis()
         if abs(L) + abs(T) + abs(R) > NONZERO_POWER:
             self.last_non_zero_cmd_ms_ = now
             p = self.power
             if self.auto_power and p is not None and not p.system_enabled():
                 p.set_system_enabled(True)
                 self.needs_reinit_ = True
-        if self.fixes.h4:
-            self.last_cmd_rx_ms_ = now
         if self.task is not None:
             xTaskNotifyGive(self.task)
 
@@ -206,15 +210,37 @@ class MotionService:
         return bool(self.idle_)
 
     # ---- the command vector ---------------------------------------------------------------
-    def _store_cmd(self, L: float, T: float, R: float) -> None:
+    def _store_cmd(self, L: float, T: float, R: float, rx_ms: int | None = None) -> None:
         if self.fixes.h5:
             portENTER_CRITICAL(self.cmd_mux_)
             self.cmd_.update(longitudinal=L, lateral=T, rotational=R)
+            if rx_ms is not None:
+                self.last_cmd_rx_ms_ = rx_ms
             portEXIT_CRITICAL(self.cmd_mux_)
         else:  # three separate volatile stores (MotionService.cpp:56-67)
             self.cmd_.longitudinal = L
             self.cmd_.lateral = T
             self.cmd_.rotational = R
+            if rx_ms is not None:
+                self.last_cmd_rx_ms_ = rx_ms
+
+    def _deadman_clear(self, now: int, teleop: int) -> bool:
+        """Fix h4: zero the command if no command arrived for ``teleop`` ms, checked and
+        cleared in one cmdMux_ section, so a command landing meanwhile is never overwritten."""
+        portENTER_CRITICAL(self.cmd_mux_)
+        stale = now - self.last_cmd_rx_ms_ > teleop
+        if stale:  # (re-read in this section: it is the command the deadman replaces)
+            cur = self.cmd_.snapshot()
+            stale = any(abs(v) > NONZERO_TELEOP for v in cur.values())
+        if stale:
+            if self.fixes.h5:
+                self.cmd_.update(longitudinal=0.0, lateral=0.0, rotational=0.0)
+            else:
+                self.cmd_.longitudinal = 0.0
+                self.cmd_.lateral = 0.0
+                self.cmd_.rotational = 0.0
+        portEXIT_CRITICAL(self.cmd_mux_)
+        return stale
 
     def _load_cmd(self) -> tuple[float, float, float]:
         if self.fixes.h5:
@@ -272,9 +298,11 @@ class MotionService:
             if abs(L) > NONZERO_TELEOP or abs(T) > NONZERO_TELEOP or abs(R) > NONZERO_TELEOP:
                 last_command = now
                 if self.fixes.h4 and teleop > 0 and now - self.last_cmd_rx_ms_ > teleop:
-                    self._store_cmd(0.0, 0.0, 0.0)  # fix h4: the deadman
-                    L = T = R = 0.0
-                    st.deadman_stops += 1
+                    if self._deadman_clear(now, teleop):  # fix h4: the deadman
+                        L = T = R = 0.0
+                        st.deadman_stops += 1
+                    else:  # a command landed since the load: act on it
+                        L, T, R = self._load_cmd()
             elif teleop > 0 and now - last_command > teleop:
                 # the local copies only (already zero): no deadman [defect]; svc-motion-odom.md
                 # 2.4 step 5 reads as if the stored command were zeroed: the firmware does not

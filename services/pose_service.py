@@ -519,7 +519,8 @@ class PoseService:
         bus = self.bus
         if bus is None:
             return
-        if self.fixes.h13:  # fix h13: all three fields are replaced, so no get first
+        if self.fixes.h13:  # fix h13: get -> modify -> update in one section
+            bus.rmw_updates = True
             bus.update(Pose2D(self.x, self.y, self.yaw))
         else:
             p = bus.get()  # a read-modify-write over two critical sections (H13)

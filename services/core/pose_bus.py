@@ -3,7 +3,8 @@
 The three fields are instrumented (``PoseBus.pose.x_mm`` ...) so the race detectors see every
 access; get/update/reset each hold ``mux_`` (portENTER_CRITICAL) as the firmware does. In this
 build only OdomService writes it, as get -> replace yaw -> update: two critical sections (H13).
-`update_yaw` is the one-section read-modify-write that fix h13 uses.
+`update_yaw` is the one-section read-modify-write that fix h13 uses (odom), and with
+``rmw_updates`` (fix h13, PoseService) `update` reads the pose inside its section too.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ class PoseBus:
     def __init__(self, name: str = "PoseBus") -> None:
         self.mux_ = portMUX_TYPE(f"{name}.mux_")
         self.pose_ = SharedStruct(f"{name}.pose", x_mm=0.0, y_mm=0.0, yaw_rad=0.0)
+        self.rmw_updates = False  # fix h13: update reads the pose inside its section first
 
     def get(self) -> Pose2D:
         """A copy of the pose (one critical section)."""
@@ -29,8 +31,12 @@ class PoseBus:
         return Pose2D(s["x_mm"], s["y_mm"], s["yaw_rad"])
 
     def update(self, p: Pose2D) -> None:
-        """Replace the whole pose (one critical section)."""
+        """Replace the whole pose (one critical section). With ``rmw_updates`` (fix h13) the
+        section reads the pose before it writes: the writer's get -> modify -> update merged
+        into one section, so nothing it read earlier is written back."""
         portENTER_CRITICAL(self.mux_)
+        if self.rmw_updates:
+            self.pose_.snapshot()
         self.pose_.update(x_mm=f32(p.x_mm), y_mm=f32(p.y_mm), yaw_rad=f32(p.yaw_rad))
         portEXIT_CRITICAL(self.mux_)
 
@@ -43,7 +49,8 @@ class PoseBus:
     def update_yaw(self, yaw_rad: float) -> None:
         """Fix h13: replace only the yaw, read-modify-write inside one critical section."""
         portENTER_CRITICAL(self.mux_)
-        self.pose_.yaw_rad = f32(yaw_rad)
+        s = self.pose_.snapshot()
+        self.pose_.update(x_mm=s["x_mm"], y_mm=s["y_mm"], yaw_rad=f32(yaw_rad))
         portEXIT_CRITICAL(self.mux_)
 
     def peek(self) -> Pose2D:

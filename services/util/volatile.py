@@ -12,12 +12,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from emu.atomic import Atomic, memory_order_relaxed
+from emu.atomic import Atomic, memory_order_relaxed, memory_order_seq_cst
 
 
 class volatile_field(property):  # noqa: N801 - reads like a declaration, as shared_field
     """A class-level declaration: ``obj.attr`` is a relaxed load, ``obj.attr = v`` a relaxed
     store of the instance's :class:`emu.atomic.Atomic` (named ``ClassName.attr``)."""
+
+    order = memory_order_relaxed
 
     def __init__(self, default: Any = 0, *, name: str | None = None,
                  bits: int | None = None) -> None:
@@ -32,12 +34,13 @@ class volatile_field(property):  # noqa: N801 - reads like a declaration, as sha
         if self.name is None:
             self.name = f"{owner.__name__}.{name}"
         cell = self.cell
+        order = self.order
 
         def load(obj: Any) -> Any:
-            return cell(obj).load(memory_order_relaxed)
+            return cell(obj).load(order)
 
         def store(obj: Any, value: Any) -> None:
-            cell(obj).store(value, memory_order_relaxed)
+            cell(obj).store(value, order)
 
         super().__init__(load, store, None, self.__doc__)
 
@@ -48,3 +51,10 @@ class volatile_field(property):  # noqa: N801 - reads like a declaration, as sha
             c = Atomic(str(self.name), self.default, bits=self.bits, site=str(self.name))
             setattr(obj, self.attr, c)
         return c
+
+
+class atomic_field(volatile_field):  # noqa: N801
+    """A ``std::atomic`` word with the default (sequentially consistent) loads and stores, as
+    fix options use to order a flag hand-off: a store releases, a load acquires."""
+
+    order = memory_order_seq_cst

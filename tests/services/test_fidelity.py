@@ -31,11 +31,19 @@ def _who_stores(fixes: FirmwareFixes) -> list[str]:
     def script(r: Rig) -> None:
         m = r.motion
         orig = m._store_cmd
+        orig_clear = m._deadman_clear
 
-        def spy(L: float, T: float, R: float) -> None:
+        def spy(L: float, T: float, R: float, rx_ms: int | None = None) -> None:
             stores.append(current_kernel().current_task.name)
-            orig(L, T, R)
+            orig(L, T, R, rx_ms)
+
+        def spy_clear(now: int, teleop: int) -> bool:
+            cleared = orig_clear(now, teleop)
+            if cleared:  # checked and zeroed in one cmdMux_ section
+                stores.append(current_kernel().current_task.name)
+            return cleared
         m._store_cmd = spy  # type: ignore[method-assign]
+        m._deadman_clear = spy_clear  # type: ignore[method-assign]
         vTaskDelay(100)
         m.set_command_vec(0.0, 0.0, 0.0)  # then silence: teleop_timeout_ms (500) passes
     run_rig(fixes, 1500, script)
@@ -54,11 +62,19 @@ def test_h4_deadman_still_stores_zero_into_the_command() -> None:
     def script(r: Rig) -> None:
         m = r.motion
         orig = m._store_cmd
+        orig_clear = m._deadman_clear
 
-        def spy(L: float, T: float, R: float) -> None:
+        def spy(L: float, T: float, R: float, rx_ms: int | None = None) -> None:
             stores.append(current_kernel().current_task.name)
-            orig(L, T, R)
+            orig(L, T, R, rx_ms)
+
+        def spy_clear(now: int, teleop: int) -> bool:
+            cleared = orig_clear(now, teleop)
+            if cleared:  # checked and zeroed in one cmdMux_ section
+                stores.append(current_kernel().current_task.name)
+            return cleared
         m._store_cmd = spy  # type: ignore[method-assign]
+        m._deadman_clear = spy_clear  # type: ignore[method-assign]
         vTaskDelay(100)
         m.set_command_vec(0.5, 0.0, 0.0)
     run_rig(FirmwareFixes(h4=True), 1500, script)
