@@ -51,4 +51,24 @@ def actuator_state(hw: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-__all__ = ["actuator_state", "inject_midi", "wire_actuators"]
+def actuator_lines(robot: Any) -> list[str]:
+    """The run summary's actuator lines: outputs at the end and the cues the chime played."""
+    st = actuator_state(robot.kernel.hw)
+    if not st:
+        return []
+    from services.droid_chime import EVENT_NAMES
+    buzzer = f"{st['buzzer_hz']:.1f} Hz" if st["buzzer_hz"] else "silent"
+    lines = [f"\nActuators at end: LED {st['led_rgb']}, buzzer {buzzer}, servo pulses "
+             f"{st['servo1_us']:.1f} / {st['servo2_us']:.1f} us (servo 1 / 2)"]
+    fw = robot.kernel.locals.get("firmware")
+    if fw is not None:
+        counts: dict[str, int] = {}
+        for _t, event, _d in fw.chime.played:
+            name = EVENT_NAMES[event] if event < len(EVENT_NAMES) else str(event)
+            counts[name] = counts.get(name, 0) + 1
+        cues = ", ".join(f"{n} x{c}" if c > 1 else n for n, c in counts.items()) or "none"
+        lines.append(f"  chime cues: {cues}; MIDI messages handled: {fw.midi.messages}")
+    return lines
+
+
+__all__ = ["actuator_lines", "actuator_state", "inject_midi", "wire_actuators"]

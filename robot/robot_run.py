@@ -199,6 +199,9 @@ def print_summary(robot: Any, summary: RunSummary, duration_ms: float, wall: flo
         p(f"  estimated  x {est[0]:8.1f} mm  y {est[1]:8.1f} mm  yaw {est[2]:8.2f} deg "
           f"(true turn since boot {wrap_deg(turned):+.2f} deg, yaw error {err:+.2f} deg; "
           f"{what})")
+    from robot.actuator_board import actuator_lines
+    for line in actuator_lines(robot):
+        p(line)
 
 
 def cost_lines(robot: Any) -> list[str]:

@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from robot.actuator_board import actuator_state
+from robot.actuator_board import actuator_lines, actuator_state
 from robot.assembly import build_robot
 from services.droid_chime import CHIME_CONNECTED, CHIME_STARTUP
 from services.fixes import FirmwareFixes
@@ -53,6 +53,8 @@ def test_ui_text_commands_at_the_peripherals_and_the_boot_cues() -> None:
         assert st["servo2_us"] == pytest.approx(128 * TICK_US, abs=0.1)  # 2500 us
         assert st["buzzer_hz"] == pytest.approx(1000, abs=0.5)
         assert st["led_rgb"] == (0, 0, 255)
+        lines = actuator_lines(r)  # the emulator's summary (not Serial)
+        assert "LED (0, 0, 255), buzzer 1000.0 Hz" in lines[0] and "CONNECTED" in lines[1]
         events = [e for _t, e, _d in fw.chime.played]
         assert events[:2] == [CHIME_CONNECTED, CHIME_STARTUP]  # the host connects during setup
         r.run(until_ms=3500)
