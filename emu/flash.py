@@ -3,8 +3,8 @@
 While the SPI flash is erased or programmed the instruction/data cache is disabled, so neither
 core can run code from flash. ESP-IDF makes the other core spin in its IPC task (priority 24,
 interrupts off) and then runs the operation on the calling core with interrupts off; only IRAM
-code runs. Modelled with the kernel's ordinary objects: ``ipc0``/``ipc1`` tasks (created on the
-first flash operation of a boot), a semaphore hand-off that waits until the other core has
+code runs. Modelled with the kernel's ordinary objects: ``esp_ipc_call`` into the other core's
+``ipc0``/``ipc1`` task (emu/esp_system_tasks.py), a semaphore hand-off that waits until it has
 stopped, and both cores inside a critical section busy-waiting until the operation ends. So
 every task on both cores is held off for the operation's time, ticks and interrupts included,
 and a trace shows ``ipcN`` and the writer running with interrupts off on both cores.
@@ -22,8 +22,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-IPC_PRIORITY = 24  # configMAX_PRIORITIES - 1, as ESP-IDF's ipc0/ipc1
-IPC_STACK = 1024
 FLASH_TIMES: dict[str, int] = {
     "sector_erase_us": 45_000,  # 4 KiB sector erase, typical
     "page_program_us": 700,  # 256-byte page program, typical
@@ -42,61 +40,42 @@ class FlashStats:
 
 
 class _FlashOp:
-    """The per-boot objects of the stall: the IPC tasks, their semaphores, the stats."""
+    """The per-boot objects of the stall: the hand-off semaphore, the muxes, the stats."""
 
     def __init__(self, k: Any) -> None:
-        from emu.freertos import (
-            portMUX_TYPE,
-            vQueueAddToRegistry,
-            xSemaphoreCreateBinary,
-            xTaskCreatePinnedToCore,
-        )
+        from emu.freertos import portMUX_TYPE, vQueueAddToRegistry, xSemaphoreCreateBinary
         self.k = k
-        self.go = [xSemaphoreCreateBinary(), xSemaphoreCreateBinary()]
         self.ack = xSemaphoreCreateBinary()
-        for i, s in enumerate(self.go):
-            vQueueAddToRegistry(s, f"ipc{i} request")
         vQueueAddToRegistry(self.ack, "spi_flash_op_can_start")
         self.mux = [portMUX_TYPE(f"ipc{i} (flash op)") for i in range(2)]
         self.writer_mux = portMUX_TYPE("spi_flash_op (writer)")
         self.duration_ns = 0
         self.end_ns = 0
         self.stats = FlashStats()
-        for core in (0, 1):
-            xTaskCreatePinnedToCore(self._ipc, f"ipc{core}", IPC_STACK, core, IPC_PRIORITY,
-                                    None, core)
 
-    def _ipc(self, core: int) -> None:
-        """spi_flash_op_block_func: stop this core until the operation ends."""
-        from emu.freertos import (
-            portENTER_CRITICAL,
-            portEXIT_CRITICAL,
-            portMAX_DELAY,
-            xSemaphoreGive,
-            xSemaphoreTake,
-        )
+    def _block_func(self, core: int) -> None:
+        """spi_flash_op_block_func, in ipc<core>: stop this core until the operation ends."""
+        from emu.freertos import portENTER_CRITICAL, portEXIT_CRITICAL, xSemaphoreGive
         k = self.k
-        while True:
-            xSemaphoreTake(self.go[core], portMAX_DELAY)
-            portENTER_CRITICAL(self.mux[core])
-            self.end_ns = k.now_ns + self.duration_ns  # the operation starts now
-            xSemaphoreGive(self.ack)
-            k.cpu_ns(self.end_ns - k.now_ns, deadline=True)
-            portEXIT_CRITICAL(self.mux[core])
+        portENTER_CRITICAL(self.mux[core])
+        self.end_ns = k.now_ns + self.duration_ns  # the operation starts now
+        xSemaphoreGive(self.ack)
+        k.cpu_ns(self.end_ns - k.now_ns, deadline=True)
+        portEXIT_CRITICAL(self.mux[core])
 
     def stall(self, op: str, us: int) -> None:
         """Stall both cores for ``us`` from the running task (the writer)."""
+        from emu.esp_system_tasks import esp_ipc_call
         from emu.freertos import (
             portENTER_CRITICAL,
             portEXIT_CRITICAL,
             portMAX_DELAY,
-            xSemaphoreGive,
             xSemaphoreTake,
         )
         k = self.k
         core = k._cur.core
         self.duration_ns = int(us) * 1000
-        xSemaphoreGive(self.go[1 - core])
+        esp_ipc_call(1 - core, self._block_func, 1 - core)
         xSemaphoreTake(self.ack, portMAX_DELAY)  # the other core now spins, interrupts off
         portENTER_CRITICAL(self.writer_mux)
         t0 = k.now_ns

@@ -5,6 +5,11 @@ Host side (tests, the scenario timeline, the host server): ``net.connect(client)
 ``net.outbox`` holds every frame the robot sent, with its time and recipient. Robot side
 (firmware ports, through :func:`async_server`): an AsyncTCP-like server whose callbacks run in
 the ``async_tcp`` task (core 1, priority 10, 16 KiB, 64-event queue), as on the robot.
+
+With ``system_tasks`` (the default) the server's start also starts the Wi-Fi driver's and lwIP's
+tasks (emu/esp_system_tasks.py): a host frame then reaches ``async_tcp``'s queue only after
+``wifi`` and ``tcpip`` have processed its segments, and every frame the robot sends costs them
+CPU too.
 """
 
 from __future__ import annotations
@@ -13,6 +18,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from emu.esp_system_tasks import KEY as _SYSTASKS
+from emu.esp_system_tasks import EspSystemTasks, ws_segments
 from emu.kernel import Kernel, current_kernel
 
 ASYNC_TCP_PRIORITY = 10
@@ -47,6 +54,8 @@ class NetEndpoint:
         self._handler: Callable[[str, int, Any], None] | None = None
         self._queue: Any = None
         self._boot = -1
+        #: model the ESP-IDF Wi-Fi and lwIP tasks' work for each packet (emu/esp_system_tasks)
+        self.system_tasks = True
 
     # ---------------------------------------------------------------- host side
 
@@ -81,11 +90,39 @@ class NetEndpoint:
         if self._queue is None:
             self.dropped += 1  # no server yet: the TCP stack refuses the connection
             return
-        from emu.freertos import xQueueSendFromISR
-        if not xQueueSendFromISR(self._queue, (kind, client, data)):
+        nbytes = _size(data)
+        st = self._systasks()
+        if st is None:
+            self._deliver(kind, client, data)
+        else:  # Wi-Fi and lwIP first; lwIP's receive callback (in tcpip) posts the event
+            queue = self._queue
+
+            def deliver() -> None:
+                if self._queue is queue:
+                    self._deliver(kind, client, data)
+            if kind in ("connect", "disconnect"):
+                st.connection(kind == "connect", deliver)
+            else:  # a WebSocket frame (or another request on the connection)
+                st.receive(ws_segments(nbytes, masked=True), deliver)
+        self.k.event("net_rx", what=kind, client=client, nbytes=nbytes)
+
+    def _deliver(self, kind: str, client: int, data: Any) -> None:
+        """AsyncTCP's event post to its queue (from lwIP's callback, or at once)."""
+        from emu.freertos import xQueueSend, xQueueSendFromISR
+        item = (kind, client, data)
+        if self.k.current_task is None:
+            ok = xQueueSendFromISR(self._queue, item)
+        else:
+            ok = xQueueSend(self._queue, item, 0)
+        if not ok:
             self.dropped += 1  # the AsyncTCP event queue (64) is full: lwIP drops it
-        self.k.event("net_rx", what=kind, client=client,
-                     nbytes=len(data) if data is not None else 0)
+
+    def _systasks(self) -> EspSystemTasks | None:
+        """This boot's started system tasks, if this endpoint models them."""
+        if not self.system_tasks:
+            return None
+        st = self.k.sys.get(_SYSTASKS)
+        return st if st is not None and st.started else None
 
     # ---------------------------------------------------------------- robot side
 
@@ -97,6 +134,11 @@ class NetEndpoint:
         self.outbox.append(s)
         for fn in self.listeners:
             fn(s)
+        st = self._systasks()
+        if st is not None:
+            n = _size(frame)
+            streams = 1 if client is not None else len(self.clients)
+            st.transmit(ws_segments(n, masked=False) * streams)
         self.k.event("net_tx", client=client, nbytes=len(frame))
         return True
 
@@ -110,6 +152,10 @@ class NetEndpoint:
         if self._queue is not None and self._boot == self.k.boot_count:
             return
         self._boot = self.k.boot_count
+        if self.system_tasks:
+            st = EspSystemTasks.get(self.k)
+            if not st.started:
+                st.wifi_start(ap=True)  # WiFiService has brought the AP up by now
         self._queue = xQueueCreate(ASYNC_TCP_QUEUE, 0)
         self._queue.name = "AsyncTCP _async_queue"  # the library's event queue (AsyncTCP.cpp)
         xTaskCreatePinnedToCore(self._async_tcp, "async_tcp", ASYNC_TCP_STACK, None,
@@ -120,11 +166,29 @@ class NetEndpoint:
     def _async_tcp(self, _arg: Any) -> None:
         from emu.freertos import portMAX_DELAY, xQueueReceive
         buf: list = [None]
+        k = self.k
         while True:
             xQueueReceive(self._queue, buf, portMAX_DELAY)
             kind, client, data = buf[0]
+            wdt = k.hw.get("watchdogs")  # CONFIG_ASYNC_TCP_USE_WDT: watched while it handles
+            if wdt is not None:          # an event (AsyncTCP.cpp:300-310)
+                wdt.add(k.current_task)
             if self._handler is not None:
                 self._handler(kind, client, data)
+            if wdt is not None:
+                wdt.delete(k.current_task)
+
+
+def _size(data: Any) -> int:
+    """Bytes of a host event's payload (0 when it has no length)."""
+    if data is None:
+        return 0
+    if isinstance(data, str):
+        return len(data.encode("utf-8", "surrogateescape"))
+    try:
+        return len(data)
+    except TypeError:
+        return 0
 
 
 def robot_net() -> NetEndpoint:

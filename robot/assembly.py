@@ -23,7 +23,9 @@ from devices.bmi270 import BMI270
 from devices.i2c_bus import I2CBus
 from devices.ov2640 import OV2640
 from devices.pca9685 import PCA9685
+from devices.pmw3901 import PMW3901
 from devices.sd_card import SdCard
+from devices.spi_bus import SPIBus
 from devices.tb6612 import TB6612
 from devices.vl53l5cx import VL53L5CX
 from emu.arduino import feed_serial
@@ -33,9 +35,11 @@ from emu.hwcdc import HWCDC
 from emu.kernel import Kernel
 from emu.net import NetEndpoint
 from emu.udp_net import UdpNet
+from emu.watchdog import install_watchdogs
 from robot.actuator_board import inject_midi, wire_actuators
 from robot.espnow_dongle import Dongle
 from services.config.robot_config import ROBOT_CONFIG
+from services.drivers.ground_sensors_lib import DEFAULT_CS_PIN as GROUND_SENSOR_CS
 from services.fixes import FirmwareFixes
 from services.net.ws_codec import encode_control, encode_vector
 from world.scenario import Scenario, default_scenario
@@ -152,11 +156,14 @@ def build_robot(scenario: Scenario | None = None, *, seed: int | None = None,
                 fixes: FirmwareFixes | None = None, strategy: Strategy | None = None,
                 monitors: Iterable[Any] = (), fs_root: str | Path | None = None,
                 battery: BatteryModel | None = None, stop_on: str = "failure",
-                profile: str | None = None) -> Robot:
+                profile: str | None = None, ground_sensors: bool = False,
+                watchdogs: bool = True) -> Robot:
     """Build the whole emulated robot for ``scenario`` (default: the built-in one).
 
     ``profile`` names the firmware build (services/profiles.py); None takes the scenario's
-    ``profile`` key, then the default.
+    ``profile`` key, then the default. ``ground_sensors`` wires a PMW3901 on the SPI bus
+    (``k.hw["spi2"]``) for GroundSensorsLib, which no firmware build starts; ``watchdogs``
+    arms the chip's task and interrupt watchdogs (emu/watchdog.py).
     """
     from services.main import make_app
     from services.profiles import profile_of
@@ -168,6 +175,8 @@ def build_robot(scenario: Scenario | None = None, *, seed: int | None = None,
     prof = profile_of(profile if profile is not None else scenario.profile)
     battery = BatteryModel() if battery is None else battery
     k = Kernel(seed=scenario.seed, strategy=strategy, monitors=monitors, stop_on=stop_on)
+    if watchdogs:
+        install_watchdogs(k)  # TWDT 5 s on IDLE0 and subscribed tasks, IWDT 300 ms
     world = World(scenario)
     bus = I2CBus("i2c0", sda_pin=ROBOT_CONFIG.pins.i2c_sda, scl_pin=ROBOT_CONFIG.pins.i2c_scl)
     bmi = BMI270(world, rng=k.rng("bmi270"))
@@ -211,6 +220,11 @@ def build_robot(scenario: Scenario | None = None, *, seed: int | None = None,
         cfg.mkdir(parents=True)
         for f in sorted(SHIPPED_CONFIG.glob("*.cfg")):
             shutil.copyfile(f, cfg / f.name)
+    if ground_sensors:  # GroundSensorsLib's PMW3901 on SPI; the firmware never starts it
+        spi = SPIBus()
+        spi.attach_device(PMW3901(world, GROUND_SENSOR_CS))
+        spi.attach(k)
+        k.hw["spi2"] = spi
     dongle = k.hw["espnow_dongle"] = Dongle(air, lambda: k.locals.get("firmware"))
     midi = wire_actuators(k)  # LEDC, RMT, the WS2812 on GPIO4, the AppleMIDI host
     for i, entry in enumerate(scenario.timeline):

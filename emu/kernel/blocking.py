@@ -174,6 +174,7 @@ class Blocking:
         # the slow path)
         self._hash = hash((hash((self._hash, self.now_ns, core.id, core.idle.id)), wake, core.id,
                            t.id))
+        core.idle_since = wake  # the idle task ran until now (the watchdogs' idle hook)
         self.now_ns = wake
 
     def _io_done(self, t: Task, gen: int) -> None:
