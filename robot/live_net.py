@@ -56,6 +56,8 @@ class LiveNet(NetEndpoint):
         """A host event arrives at virtual time ``at_ns`` (integer ns, not before now)."""
         if kind not in LIVE_KINDS:
             raise ValueError(f"unknown host event kind {kind!r}; known: {', '.join(LIVE_KINDS)}")
+        if kind == "data" and isinstance(data, dict):
+            data = WsPiece.from_host(data)  # a bad piece is named now, not inside the run
         self.k.call_at(int(at_ns), self._arrive, kind, client, data, waker=True)
 
     def _arrive(self, kind: str, client: int, data: Any) -> None:
@@ -72,8 +74,6 @@ class LiveNet(NetEndpoint):
         elif self.boot_of.get(client) != k.boot_count:
             self.stale_dropped += 1  # a client of an earlier boot: its connection died
             return
-        if kind == "data" and isinstance(data, dict):
-            data = WsPiece.from_host(data)
         super()._arrive(kind, client, data)
         if len(self.inbox_log) > 2 * INBOX_KEEP:
             del self.inbox_log[:-INBOX_KEEP]
