@@ -8,16 +8,27 @@ ask motion to re-initialise the PCA9685 (only the loop's gating and motion comma
 rail it switched on leaves the PCA9685 in its power-on sleep and the motors dead until the next
 power cycle (H25: a chime on a client's connect after the rail idled off, when the chime task
 runs before loop's gating; fix h25 passes `on_rail_on`, motion's signalPowerRestored). Every
-servo, buzzer and LED call but `buzzer_off` records "last use". The LED lock (taken by the
-chime) and the WebSocket LED gate are flags the main loop's USB battery pulse reads.
+servo, buzzer and LED call but `buzzer_off` records "last use". Fix h17 runs every operation
+under one recursive actuator mutex (state and hardware updated together; it does not stop the
+chime's closing buzzer-off from ending a MIDI note, which is ordering, not a data race). The
+LED lock (taken by the chime) and the WebSocket LED gate are flags the main loop's USB battery
+pulse reads.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from functools import wraps
+from typing import Any, TypeVar
 
 from emu.arduino import delay, millis
+from emu.freertos import (
+    portMAX_DELAY,
+    vQueueAddToRegistry,
+    xSemaphoreCreateRecursiveMutex,
+    xSemaphoreGiveRecursive,
+    xSemaphoreTakeRecursive,
+)
 from emu.shared import shared_field
 from services.board_power_lib import BoardPowerLib
 from services.drivers.buzzer_lib import BuzzerLib
@@ -28,6 +39,24 @@ from services.util.c_float import to_int32
 
 BEGIN_SERVO_DEG = 90
 WS_BUZZER_DUTY = 0.5
+
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def _locked(fn: F) -> F:
+    """Fix h17: the operation under the actuator mutex (no lock in the faithful build)."""
+    @wraps(fn)
+    def run(self: ActuatorService, *args: Any, **kw: Any) -> Any:
+        m = self.lock_
+        if m is None:
+            return fn(self, *args, **kw)
+        xSemaphoreTakeRecursive(m, portMAX_DELAY)
+        try:
+            return fn(self, *args, **kw)
+        finally:
+            xSemaphoreGiveRecursive(m)
+    return run  # type: ignore[return-value]
 
 
 def _clamp_u8(v: int) -> int:
@@ -48,7 +77,7 @@ class ActuatorService:
     last_use_ms_ = shared_field(0, name="ActuatorService.lastUseMs_")
 
     def __init__(self, servos: ServoLib | None = None, buzzer: BuzzerLib | None = None,
-                 rgb: RgbLedLib | None = None) -> None:
+                 rgb: RgbLedLib | None = None, h17: bool = False) -> None:
         self.servos = servos or ServoLib()
         self.buzzer = buzzer or BuzzerLib()
         self.rgb = rgb or RgbLedLib()
@@ -57,6 +86,8 @@ class ActuatorService:
         self.idle_timeout_ms = 1200
         self.settle_ms = 12
         self.on_rail_on: Callable[[], None] | None = None  # fix h25
+        self.h17 = h17
+        self.lock_: Any = None  # fix h17: the actuator mutex, created by begin()
 
     # ---- start-up -------------------------------------------------------------------------
     def configure_auto_power(self, enabled: bool, idle_timeout_ms: int, settle_ms: int,
@@ -72,6 +103,9 @@ class ActuatorService:
 
     def begin(self) -> None:
         """Servos attached and at 90 degrees, buzzer attached and silent, LED cleared."""
+        if self.h17 and self.lock_ is None:
+            self.lock_ = xSemaphoreCreateRecursiveMutex()
+            vQueueAddToRegistry(self.lock_, "ActuatorService.mutex (fix h17)")
         self.servos.begin()
         self.buzzer.begin()
         self.rgb.begin()
@@ -92,12 +126,14 @@ class ActuatorService:
     def _mark_use(self) -> None:
         self.last_use_ms_ = millis()
 
+    @_locked
     def wants_peripheral_power(self, now_ms: int) -> bool:
         """Auto-power off, the buzzer sounding, or a use younger than the idle timeout."""
         return (not self.auto_power or self.buzzer_hz_ != 0
                 or now_ms - self.last_use_ms_ < self.idle_timeout_ms)
 
     # ---- operations -----------------------------------------------------------------------
+    @_locked
     def _servo(self, index: int, deg: float) -> None:
         self._ensure_power()
         self._mark_use()
@@ -115,6 +151,7 @@ class ActuatorService:
         """Servo 2 (GPIO8) to ``deg``."""
         self._servo(2, deg)
 
+    @_locked
     def set_buzzer_tone(self, freq_hz: int, duty01: float = WS_BUZZER_DUTY) -> None:
         """Sound ``freq_hz`` (a frequency the LEDC rejects silences the buzzer instead)."""
         self._ensure_power()
@@ -122,11 +159,13 @@ class ActuatorService:
         self.buzzer_hz_ = int(freq_hz)
         self.buzzer.tone(int(freq_hz), duty01)
 
+    @_locked
     def buzzer_off(self) -> None:
         """Silence (does not count as a use)."""
         self.buzzer_hz_ = 0
         self.buzzer.off()
 
+    @_locked
     def set_led(self, r: int, g: int, b: int) -> None:
         """Show (r, g, b) and remember it."""
         self._mark_use()
@@ -139,35 +178,42 @@ class ActuatorService:
         """LED black."""
         self.set_led(0, 0, 0)
 
+    @_locked
     def all_off(self) -> None:
         """Buzzer off, LED off, both servos detached (the sleep paths)."""
         self.buzzer_off()
         self.led_off()
         self.servos.detach_all()
 
+    @_locked
     def led_rgb(self) -> tuple[int, int, int]:
         """The remembered colour (three separate loads: a concurrent writer can tear it)."""
         return self.r_, self.g_, self.b_
 
     # ---- LED lock and WebSocket gate ------------------------------------------------------
+    @_locked
     def lock_led(self, ms: int) -> None:
         """Keep the battery pulse off the LED until now + ``ms`` (absolute: not wrap-safe)."""
         self.led_lock_until_ms_ = (millis() + int(ms)) & 0xFFFFFFFF
 
+    @_locked
     def is_led_locked(self, now_ms: int | None = None) -> bool:
         """now < locked-until, compared as absolute times (ActuatorService.h:33-34, H17)."""
         now = millis() if now_ms is None else now_ms
         return (now & 0xFFFFFFFF) < self.led_lock_until_ms_
 
+    @_locked
     def set_ws_led_enabled(self, on: bool) -> None:
         """Open or close the gate for WebSocket LED commands."""
         self.ws_led_enabled_ = bool(on)
 
+    @_locked
     def ws_led_enabled(self) -> bool:
         """Whether WebSocket LED commands act."""
         return bool(self.ws_led_enabled_)
 
     # ---- WebSocket JSON (ActuatorService.cpp:133-170) ---------------------------------------
+    @_locked
     def apply_ws_settings(self, s: TextSettings) -> bool:
         """servo1, servo2, buzzer, then r+g+b (gated), all that are present; whether any was."""
         handled = False

@@ -155,6 +155,15 @@ FIXES: dict[str, FixInfo] = {
         "the packets are built and the destination copied inside the section; they are sent "
         "after it",
         "services/wifi_lib.py"),
+    "h17": FixInfo(
+        "H17",
+        "ActuatorService's state and hardware (servo angles, buzzer frequency, LED RGB and the "
+        "pixel buffer, the WS LED gate, the LED lock time, last use) are written by loopTask "
+        "(battery pulse, MIDI), async_tcp (WebSocket text) and the chime task with no lock, so "
+        "a remembered colour or tone can be a mix of two writers' (ActuatorService.cpp:99-117)",
+        "every ActuatorService operation runs under one recursive actuator mutex (the chime's "
+        "closing buzzer-off still ends a MIDI note: that is ordering, not a data race)",
+        "services/actuator_service.py, services/main.py"),
     "h25": FixInfo(
         "H25",
         "an actuator setter switches the rail on itself (ActuatorService.cpp:67-73) without "
@@ -202,6 +211,7 @@ class FirmwareFixes:
     h6: bool = _opt("h6")
     h7: bool = _opt("h7")
     h24: bool = _opt("h24")
+    h17: bool = _opt("h17")
     h25: bool = _opt("h25")
     h8: bool = _opt("h8")
     h15: bool = _opt("h15")

@@ -154,7 +154,7 @@ class Firmware:
         self.wifi = WiFiService()
         self.wifi_glue = WiFiGlue(WiFiLib(fixes), self.pose, self.projector, self.lidar) \
             if profile.legacy_udp else None
-        self.actuators = ActuatorService()
+        self.actuators = ActuatorService(h17=fixes.h17)
         self.chime = DroidChime()
         self.midi = MidiService()
         self.battery_led = BatteryLed()

@@ -144,3 +144,30 @@ def test_h25_a_chime_switching_the_rail_on_leaves_the_motors_dead(fix: bool) -> 
             assert r.pca9685.regs.values[0] & 0x10  # MODE1.SLEEP: the power-on state
     finally:
         r.close()
+
+
+@pytest.mark.parametrize("fix", [False, True])
+def test_h17_actuator_state_written_by_three_tasks_without_a_lock(fix: bool) -> None:
+    """Boot (loopTask), the CONNECTED/STARTUP cues (chime) and a WebSocket LED/servo command
+    (async_tcp) write ActuatorService's state: the lockset detector reports it in the faithful
+    build; with fix h17 every operation holds the actuator mutex and nothing is reported."""
+    from emu.detectors import default_detectors
+    from emu.detectors.base import Accept
+    sc = parse_scenario(BASE.replace("duration_ms = 6000", "duration_ms = 3500") + _entry(
+        2100, cmd="text", text='{"led":{"r":1,"g":2,"b":3},"servo1":10}'))
+    accept = [Accept("race", site=f"services/{f}:*") for f in (
+        "net/web_ws.py", "camera_service.py", "main.py", "apriltag_service.py",
+        "drivers/bmi270_driver.py", "motion_service.py", "droid_chime.py", "net/ws_text.py")]
+    r = build_robot(sc, fixes=FirmwareFixes(h2=True, h17=fix),
+                    monitors=[default_detectors(accept=accept)], stop_on="never")
+    try:
+        r.run(until_ms=3500)
+        names = {f.message.split("'")[1] for f in r.kernel.findings
+                 if f.kind in ("race", "lockset") and "'ActuatorService." in f.message}
+        if fix:
+            assert not names
+            assert r.app.firmware.actuators.lock_ is not None
+        else:
+            assert {"ActuatorService.lastUseMs_", "ActuatorService.r_"} <= names
+    finally:
+        r.close()
