@@ -4,8 +4,10 @@ What CameraService configures (svc-vision.md section 3.2): grayscale (or RGB565)
 frame buffers in PSRAM, grab-latest. Frames complete at a fixed sensor interval from the end of
 init; `fb_get` hands out the newest completed frame not yet delivered (older ones are dropped),
 or waits for the next one; with both buffers held it waits for a return, and gives up after the
-driver's 4 s timeout. The pixels are rendered from the world lazily, on the first read of the
-buffer, so frames nobody reads cost no rendering. `set_reg(0x112, 0xFF, 0x80)` (COM7 soft reset
+driver's 4 s timeout. A frame shows the world when the driver hands it out (the world's camera
+state is kept with the buffer), but its pixels are rendered lazily, on the first read of the
+buffer, so frames nobody reads cost no rendering (and a consumer that reads 20 ms into its
+processing still sees the frame it was given). `set_reg(0x112, 0xFF, 0x80)` (COM7 soft reset
 through the bank select) stops the stream until the next init.
 
 Timing figures are estimates for the OV2640 at 24 MHz XCLK (datasheet: 30 fps at CIF and below
@@ -39,6 +41,7 @@ class Frame:
     index: int
     _sensor: Any = field(repr=False)
     _buf: bytes | None = field(default=None, repr=False)
+    _at: Any = field(default=None, repr=False)  # the world's camera state when taken
 
     @property
     def buf(self) -> bytes:
@@ -114,8 +117,13 @@ class OV2640:
             return None
         self.delivered = n
         self.held += 1
+        w = self.world
+        at = None
+        if hasattr(w, "camera_state"):
+            w.advance_to(t_ns)
+            at = w.camera_state()
         return Frame(self.width, self.height, self.format,
-                     self.t0_ns + n * FRAME_INTERVAL_NS, n, self)
+                     self.t0_ns + n * FRAME_INTERVAL_NS, n, self, _at=at)
 
     def give_back(self, fb: Frame) -> None:
         """A frame buffer returned by the application."""
@@ -123,12 +131,15 @@ class OV2640:
             self.held -= 1
 
     def render(self, fb: Frame) -> bytes:
-        """The pixels of a frame: the world seen now (the lazy render of a just-taken frame)."""
-        from emu.kernel import current_kernel
+        """The pixels of a frame: the world as it was when the frame was taken."""
         self.frames_rendered += 1
         w = self.world
-        w.advance_to(current_kernel().now_ns)
-        frame = w.camera_frame(fb.width, fb.height, hmirror=self.hmirror)
+        if fb._at is not None:
+            frame = w.camera_frame(fb.width, fb.height, hmirror=self.hmirror, at=fb._at)
+        else:  # a world without camera states: the world seen now
+            from emu.kernel import current_kernel
+            w.advance_to(current_kernel().now_ns)
+            frame = w.camera_frame(fb.width, fb.height, hmirror=self.hmirror)
         if fb.format == "RGB565":
             g = frame.astype("uint16")
             px = ((g >> 3) << 11) | ((g >> 2) << 5) | (g >> 3)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -25,6 +26,17 @@ from world.tof_rays import ToFModel, ToFReading
 from world.truth import Pose, TagView, Velocity, visible_tags, wrap_angle
 
 GRAVITY_M_S2 = 9.80665
+
+
+@dataclass(frozen=True)
+class CameraState:
+    """What a camera frame shows: the body pose and yaw rate at a step, and that step's time."""
+
+    x: float
+    y: float
+    yaw: float
+    w: float
+    t_ns: int
 _TOF_STREAM, _CAMERA_STREAM = 0x70F, 0xCA3
 
 
@@ -102,17 +114,23 @@ class World:
         r = self.tof_reading(noise)
         return r.dist_mm, r.valid
 
-    def camera_frame(self, width: int = 160, height: int = 120, *, hmirror: bool = True,
-                     vflip: bool = False) -> np.ndarray:
-        """A uint8 grayscale frame at the last step (true view with the firmware's mirror on);
-        a fresh copy of a cached render: a still robot without image noise is not redrawn."""
+    def camera_state(self) -> CameraState:
+        """The camera's view at the last step, to render later (a frame taken now, read later)."""
         b = self._body
+        return CameraState(b.x, b.y, b.angle, b.w, self.clock.t_ns)
+
+    def camera_frame(self, width: int = 160, height: int = 120, *, hmirror: bool = True,
+                     vflip: bool = False, at: CameraState | None = None) -> np.ndarray:
+        """A uint8 grayscale frame at the last step, or as seen in ``at`` (true view with the
+        firmware's mirror on); a fresh copy of a cached render: a still robot without image
+        noise is not redrawn."""
+        s = self.camera_state() if at is None else at
         noisy = self.scenario.camera.brightness_noise > 0
         blur = self.scenario.camera.motion_blur
-        key = (b.x, b.y, b.angle, b.w if blur else 0.0, self.clock.t_ns if noisy else -1,
+        key = (s.x, s.y, s.yaw, s.w if blur else 0.0, s.t_ns if noisy else -1,
                width, height, hmirror, vflip)
         if self._frame_cache is None or self._frame_cache[0] != key:
-            frame = self.camera.render(b.x, b.y, b.angle, width, height, yaw_rate=b.w,
+            frame = self.camera.render(s.x, s.y, s.yaw, width, height, yaw_rate=s.w,
                                        hmirror=hmirror, vflip=vflip)
             self._frame_cache = (key, frame)
         return self._frame_cache[1].copy()
