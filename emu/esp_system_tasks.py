@@ -85,12 +85,16 @@ COSTS: dict[str, Cost] = {
 }
 
 
+def tcp_segments(nbytes: int) -> list[int]:
+    """TCP payload sizes of ``nbytes`` written to a socket at once (split at the MSS)."""
+    n = max(1, -(-nbytes // TCP_MSS))
+    return [TCP_MSS] * (n - 1) + [nbytes - TCP_MSS * (n - 1)]
+
+
 def ws_segments(payload: int, masked: bool) -> list[int]:
     """TCP payload sizes of one WebSocket frame of ``payload`` bytes."""
     head = 2 if payload < 126 else 4 if payload < 65536 else 10
-    total = payload + head + (4 if masked else 0)
-    n = max(1, -(-total // TCP_MSS))
-    return [TCP_MSS] * (n - 1) + [total - TCP_MSS * (n - 1)]
+    return tcp_segments(payload + head + (4 if masked else 0))
 
 
 @dataclass
@@ -318,6 +322,18 @@ def system_tasks(k: Kernel | None = None) -> EspSystemTasks:
     return EspSystemTasks.get(k)
 
 
+def socket_traffic(k: Kernel, sent: int = 0, received: int = 0) -> None:
+    """Bytes a socket outside ``NetEndpoint`` (port 81's httpd) sent or received: the same
+    per-segment work for ``tcpip`` and ``wifi`` (nothing before Wi-Fi starts)."""
+    st = k.sys.get(KEY)
+    if st is None or not st.started:
+        return
+    if received:
+        st.receive(tcp_segments(received))
+    if sent:
+        st.transmit(tcp_segments(sent))
+
+
 def esp_wifi_start(ap: bool = True) -> int:
     """The Wi-Fi driver starts (its task, lwIP's, the AP's beacons); ESP_OK."""
     system_tasks().wifi_start(ap)
@@ -330,4 +346,4 @@ def esp_ipc_call(cpu_id: int, func: Callable[[Any], Any], arg: Any) -> int:
 
 
 __all__ = ["BEACON_INTERVAL_NS", "COSTS", "Cost", "EspSystemTasks", "esp_ipc_call",
-           "esp_wifi_start", "system_tasks", "ws_segments"]
+           "esp_wifi_start", "socket_traffic", "system_tasks", "tcp_segments", "ws_segments"]

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from emu.esp_system_tasks import socket_traffic
 from emu.freertos import portMAX_DELAY, xQueueCreate, xQueueReceive, xQueueSendFromISR
 from emu.kernel import Kernel
 from services.camera_api import HTTPD_PRIO, HTTPD_STACK, HttpResponse
@@ -118,7 +119,9 @@ class CameraHttpd:
         elif req.method != "GET":
             self.host.reply(rid, ERR_405)
         elif path == "/camera.jpg":
-            self.host.reply(rid, api.camera_jpg())
+            resp = api.camera_jpg()
+            socket_traffic(self.k, sent=len(resp.body))  # lwIP and Wi-Fi carry the JPEG
+            self.host.reply(rid, resp)
         else:
             self._stream(api, rid)
 
@@ -133,6 +136,7 @@ class CameraHttpd:
         def send(data: bytes) -> bool:
             if rid in self.closed:
                 return False
+            socket_traffic(self.k, sent=len(data))
             self.host.stream_chunk(rid, data)
             return True
         status = api.mjpeg(send, start)

@@ -11,7 +11,9 @@ from emu.esp_system_tasks import (
     HOST_ACK_DELAY_NS,
     TCPIP_HEADER,
     esp_ipc_call,
+    socket_traffic,
     system_tasks,
+    tcp_segments,
     ws_segments,
 )
 from emu.freertos import vTaskDelay, xTaskCreatePinnedToCore
@@ -177,3 +179,21 @@ def test_segments_of_a_websocket_frame() -> None:
     assert ws_segments(10, masked=True) == [16]
     assert ws_segments(200, masked=False) == [204]
     assert ws_segments(3000, masked=True) == [1436, 1436, 3000 + 8 - 2872]
+
+
+def test_socket_traffic_outside_the_websocket_costs_the_same_per_segment() -> None:
+    # port 81's httpd writes a 5000-byte JPEG: 4 segments through tcpip and wifi
+    k = Kernel(seed=0)
+    _server(k, [])
+    _run(k, 10)
+    st = system_tasks(k)
+    before = st.tcpip.stats.cpu_ns
+    socket_traffic(k, sent=5000)
+    _run(k, 20)
+    assert st.tcpip.stats.items["tx_segment"] == 4
+    acks = 4 * COSTS["tcpip_rx_segment"].ns(TCPIP_HEADER)  # the host's, 1 ms after each
+    assert st.tcpip.stats.cpu_ns - before == acks + sum(
+        COSTS["tcpip_tx_segment"].ns(n + TCPIP_HEADER) for n in tcp_segments(5000))
+    assert tcp_segments(5000) == [1436, 1436, 1436, 692]
+    # before Wi-Fi starts there is nothing to charge
+    socket_traffic(Kernel(), sent=100)
