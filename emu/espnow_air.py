@@ -8,8 +8,9 @@ and destination MAC (``BROADCAST`` for beacons), and ``listeners`` see each as i
 
 On the chip the receive callback runs in the Wi-Fi driver task (core 0, priority 23,
 firmware-tasks.md section 1.1); here it runs as an interrupt-like event on core 0 at the
-frame's arrival, so it preempts what core 0 runs, as that task would. The Wi-Fi task's own CPU
-cost is not charged here. A frame sent while the radio is not up (no ``esp_now_init`` in this
+frame's arrival, so it preempts what core 0 runs, as that task would; the Wi-Fi task's own
+work for each frame received or sent is charged to it (emu/esp_system_tasks.py, started at
+``esp_now_init``). A frame sent while the radio is not up (no ``esp_now_init`` in this
 boot, or not on the robot's channel) is lost, as on the air.
 """
 
@@ -103,6 +104,7 @@ class EspNowAir:
         assert cb is not None
         self.k.event("espnow_rx", nbytes=len(data))
         self.k.raise_interrupt(WIFI_CORE, cb, src, data, name="wifi_espnow_rx")
+        _wifi_cost(self.k, "wifi_rx_frame", len(data))
 
     # ---------------------------------------------------------------- robot side
 
@@ -112,6 +114,8 @@ class EspNowAir:
         self._recv_cb = None
         self.peers = set()
         self.channel = channel
+        from emu.esp_system_tasks import system_tasks
+        system_tasks(self.k).wifi_start(ap=False)  # the radio's task, no AP: no beacons
         return ESP_OK
 
     def register_recv_cb(self, cb: Callable[[bytes, bytes], None]) -> int:
@@ -137,7 +141,17 @@ class EspNowAir:
         for fn in self.listeners:
             fn(f)
         self.k.event("espnow_tx", nbytes=len(data))
+        _wifi_cost(self.k, "wifi_tx_frame", len(data))
         return ESP_OK
+
+
+def _wifi_cost(k: Kernel, unit: str, payload: int) -> None:
+    """The Wi-Fi task's work for one ESP-NOW frame (emu/esp_system_tasks.py: an action frame
+    of ``payload`` bytes plus its 802.11 header and the vendor element, ~43 bytes)."""
+    from emu.esp_system_tasks import COSTS, KEY
+    st = k.sys.get(KEY)
+    if st is not None and st.wifi is not None:
+        st.wifi.post(COSTS[unit].ns(payload + 43), unit.replace("wifi_", "espnow_"))
 
 
 def robot_air() -> EspNowAir:

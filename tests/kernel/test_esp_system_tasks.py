@@ -197,3 +197,27 @@ def test_socket_traffic_outside_the_websocket_costs_the_same_per_segment() -> No
     assert tcp_segments(5000) == [1436, 1436, 1436, 692]
     # before Wi-Fi starts there is nothing to charge
     socket_traffic(Kernel(), sent=100)
+
+
+def test_espnow_frames_cost_the_wifi_task_and_there_are_no_beacons() -> None:
+    from emu.espnow_air import EspNowAir, esp_now_init, esp_now_register_recv_cb, esp_now_send
+    k = Kernel(seed=0)
+    air = k.hw["espnow"] = EspNowAir(k)
+    got: list = []
+
+    def app_main() -> None:
+        esp_now_init(1)
+        esp_now_register_recv_cb(lambda src, data: got.append(data))
+        vTaskDelay(100)
+        esp_now_send(b"\xff" * 6, b"beacon")
+        while True:
+            vTaskDelay(1000)
+    for i in range(5):
+        air.transmit(bytes(20), "02:00:00:00:00:01", at_ms=10 + 10 * i)
+    k.run(app_main, until_ms=500)
+    assert k.failed is None, k.failed
+    st = system_tasks(k)
+    assert len(got) == 5 and st.beacons == 0 and st.wifi.task.affinity == 0
+    assert st.wifi.stats.items == {"espnow_rx_frame": 5, "espnow_tx_frame": 1}
+    assert st.wifi.stats.cpu_ns == 5 * COSTS["wifi_rx_frame"].ns(20 + 43) + \
+        COSTS["wifi_tx_frame"].ns(6 + 43)
