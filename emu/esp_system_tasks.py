@@ -54,6 +54,7 @@ TCP_TMR_NS = 250_000_000  # lwIP TCP_TMR_INTERVAL
 HOST_ACK_DELAY_NS = 1_000_000  # a Wi-Fi LAN round trip to the host's ACK (estimate)
 TCP_MSS = 1436
 TCPIP_HEADER = 40
+UDPIP_HEADER = 28
 CONNECT_RX = (0, 0, 250)  # SYN, ACK of the SYN-ACK, the HTTP upgrade request (payload bytes)
 CONNECT_TX = (0, 130)  # SYN-ACK, the 101 Switching Protocols reply
 DISCONNECT_RX = (6, 0)  # the WebSocket close frame, FIN
@@ -218,6 +219,22 @@ class EspSystemTasks:
                             lambda c=cost: wifi.post(c, "tx_frame", self._ack_later))
         if any(segments):
             self.rx_since_tmr = False  # the data carries the ACK of what came in
+
+    def datagram(self, nbytes: int, sent: bool) -> None:
+        """A UDP datagram of ``nbytes`` sent (``tcpip`` then ``wifi``) or received (``wifi``
+        then ``tcpip``); 28 bytes of UDP/IP header, no ACK."""
+        if self.wifi is None:
+            return
+        n = nbytes + UDPIP_HEADER
+        tcpip, wifi = self.tcpip, self.wifi
+        if sent:
+            cost = COSTS["wifi_tx_frame"].ns(n)
+            tcpip.post(COSTS["tcpip_tx_segment"].ns(n), "tx_datagram",  # type: ignore[union-attr]
+                       lambda: wifi.post(cost, "tx_frame"))
+        else:
+            cost = COSTS["tcpip_rx_segment"].ns(n)
+            wifi.post(COSTS["wifi_rx_frame"].ns(n), "rx_frame",
+                      lambda: tcpip.post(cost, "rx_datagram"))  # type: ignore[union-attr]
 
     def _ack_later(self) -> None:
         self.k.call_at(self.k.now_ns + HOST_ACK_DELAY_NS, self._host_ack)

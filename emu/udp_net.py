@@ -89,6 +89,7 @@ class UdpNet:
         d = Datagram(self.k.now_ns, src, (ROBOT_IP, port), data)
         self.inbox_log.append(d)
         sock = self.sockets.get(port)
+        _lwip(self.k, len(data), sent=False)  # Wi-Fi and lwIP take it in, bound or not
         if sock is None or sock.boot != self.k.boot_count or not xQueueSendFromISR(sock.mbox, d):
             self.dropped += 1
             return
@@ -109,7 +110,17 @@ class UdpNet:
         for fn in self.listeners:
             fn(d)
         self.k.event("udp_tx", port=d.dst[1], nbytes=len(d.data))
+        _lwip(self.k, len(d.data), sent=True)
         return len(d.data)
+
+
+def _lwip(k: Kernel, nbytes: int, sent: bool) -> None:
+    """The tcpip and wifi tasks' work for one datagram (emu/esp_system_tasks.py); the datagram
+    itself is delivered at once, not after that work."""
+    from emu.esp_system_tasks import KEY
+    st = k.sys.get(KEY)
+    if st is not None:
+        st.datagram(nbytes, sent)
 
 
 def robot_udp() -> UdpNet:

@@ -16,7 +16,7 @@ from emu.esp_system_tasks import (
     tcp_segments,
     ws_segments,
 )
-from emu.freertos import vTaskDelay, xTaskCreatePinnedToCore
+from emu.freertos import portMAX_DELAY, vTaskDelay, xTaskCreatePinnedToCore
 from emu.kernel import Kernel, current_kernel
 from emu.net import NetEndpoint
 from emu.trace import Recorder, analyze
@@ -221,3 +221,32 @@ def test_espnow_frames_cost_the_wifi_task_and_there_are_no_beacons() -> None:
     assert st.wifi.stats.items == {"espnow_rx_frame": 5, "espnow_tx_frame": 1}
     assert st.wifi.stats.cpu_ns == 5 * COSTS["wifi_rx_frame"].ns(20 + 43) + \
         COSTS["wifi_tx_frame"].ns(6 + 43)
+
+
+def test_udp_datagrams_cost_tcpip_and_wifi_without_acks() -> None:
+    from emu.udp_net import UdpNet, udp_bind
+    k = Kernel(seed=0)
+    udp = k.hw["udp"] = UdpNet(k)
+    _server(k, [])
+    app = k._test_app
+
+    def udp_task(_arg) -> None:
+        sock = udp_bind(45100)
+        for _ in range(3):
+            sock.recvfrom(portMAX_DELAY)
+            sock.sendto("192.168.4.2", 45102, bytes(20))
+        while True:
+            vTaskDelay(1000)
+
+    def app_main() -> None:
+        xTaskCreatePinnedToCore(udp_task, "udp", 4096, None, 2, None, 1)
+        app()
+    k._test_app = app_main
+    for i in range(3):
+        udp.host_send(45100, bytes(8), at_ms=50 + 10 * i)
+    _run(k, 200)
+    st = system_tasks(k)
+    assert st.tcpip.stats.items["rx_datagram"] == 3 and st.tcpip.stats.items["tx_datagram"] == 3
+    assert st.tcpip.stats.cpu_ns == 3 * (COSTS["tcpip_rx_segment"].ns(8 + 28)
+                                         + COSTS["tcpip_tx_segment"].ns(20 + 28))
+    assert len(udp.outbox) == 3
