@@ -22,9 +22,12 @@ machine addresses (``abort() was called at PC 0x...``, the register dump, ``Back
 
 **Cost.** Nothing on the kernel's hot path: one timer event every ``CHECK_NS`` (100 ms) looks at
 each core's state (the running task, when the idle task last ran, whether interrupts are off
-and since when). The TWDT fires at the first check at least 5 s after its last restart, so up to
-100 ms after the chip would (never before). A critical section that is still open at a check
-gets one extra event at exactly 300 ms after it began, so the IWDT fires on time.
+and since when); a check also comes at the TWDT timer's expiry. An idle task's reset is known
+at the check after it ran (or at once when a watchdog call finds it running), so a timer
+restart that waits for it may come up to 100 ms late, and the TWDT then fires up to 100 ms after
+the chip would (never before); restarts by ``esp_task_wdt_*`` calls are exact. A critical
+section that is still open at a check gets one extra event at exactly 300 ms after it began, so
+the IWDT fires on time.
 """
 
 from __future__ import annotations
@@ -107,6 +110,7 @@ class Watchdogs:
         if any(u.task is task for u in self.users):
             return ESP_ERR_INVALID_ARG
         self.users.append(_User(task.name, task, task.affinity))
+        self._maybe_restart(self.k.now_ns)  # the timer restarts if every user has reset
         return ESP_OK
 
     def delete(self, task: Any) -> int:
@@ -134,6 +138,10 @@ class Watchdogs:
             self._new_boot()
 
     def _maybe_restart(self, now: int) -> None:
+        k = self.k
+        for u in self.users:  # an idle task running right now runs its hook now
+            if u.task is None and not u.has_reset and k.cores[u.core].current.is_idle:
+                u.has_reset = True
         if all(u.has_reset for u in self.users):
             for u in self.users:
                 u.has_reset = False
@@ -170,7 +178,8 @@ class Watchdogs:
                     self._exact.add(key)
                     k.call_at(since + self.iwdt_timeout_ns, self._iwdt_exact, core.id, since,
                               self.boot)
-        k.call_at(now + self.check_ns, self._check)
+        # the next check: the period, or the timer's expiry if that comes first
+        k.call_at(min(now + self.check_ns, self.timer_start + self.twdt_timeout_ns), self._check)
 
     def _iwdt_exact(self, core_id: int, since: int, boot: int) -> None:
         k = self.k

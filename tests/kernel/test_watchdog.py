@@ -204,3 +204,31 @@ def test_bad_settings_are_refused() -> None:
         Watchdogs(Kernel(), check_ns=400 * MS)
     with pytest.raises(ValueError, match="positive"):
         Watchdogs(Kernel(), twdt_timeout_ns=0)
+
+
+@pytest.mark.parametrize("handler_ms,trips", [(4900, False), (5050, True)])
+def test_the_5_s_limit_of_a_subscribed_handler_is_exact(handler_ms: int, trips: bool) -> None:
+    k = Kernel(seed=0, stop_on="never")
+    w = install_watchdogs(k)
+    net = NetEndpoint(k)
+    k.hw["net"] = net
+    began: list[int] = []
+
+    def handler(kind, client, data) -> None:
+        if kind == "data":
+            began.append(current_kernel().now_ns)
+            vTaskDelay(handler_ms)  # a callback waiting (as CameraService's suspend does)
+
+    def app_main() -> None:
+        if current_kernel().boot_count == 0:
+            net.start_server(handler)
+        _idle_forever()
+    net.connect(1, at_ms=10)
+    net.inject(b"x", 1, at_ms=1234)
+    k.run(app_main, until_ms=7000)
+    if trips:
+        (t, kind, _), = w.stats.panics
+        # subscribed just before the handler began (its event's wake-up): 5 s from there
+        assert kind == "task_wdt_panic" and 0 <= began[0] + TWDT_TIMEOUT_NS - t < MS
+    else:
+        assert w.stats.panics == []
