@@ -147,7 +147,7 @@ def test_a_plain_accept_rule_is_counted_under_its_pattern():
 
 @needs_fork
 def test_the_result_does_not_depend_on_the_worker_count():
-    t = RobotTarget(after_ms=4000, window_ms=40, check=no_hold_over_500us, profile="shipped")
+    t = RobotTarget(after_ms=3000, window_ms=40, check=no_hold_over_500us, profile="shipped")
     kw = dict(runs=12, detectors=None, minimize_failure=False, keep_hashes=True)
     one = explore_robot(t, jobs=1, **kw)
     two = explore_robot(t, jobs=2, **kw)
