@@ -95,8 +95,6 @@ COSTS: dict[str, Cost] = {
     "loop.body": Cost(12.0, 2, "one loop() pass with nothing to do: Serial.available, millis "
                       "comparisons, rail gating, housekeeping timers"),
     "loop.battery_read": Cost(30.0, 3, "analogRead on ADC1 and the divider conversion"),
-    "chime.step": Cost(35.0, 3, "one chime step: LEDC write and a WS2812 show (24 bits x "
-                       "1.25 us = 30 us with interrupts enabled)"),
     # setup (firmware-tasks.md section 4) and the serial shell
     "setup.config_load": Cost(6000.0, 500, "LittleFS mount and read + parse of the four config "
                               "files (~1 ms flash read per file, estimate)"),
