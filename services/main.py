@@ -512,6 +512,7 @@ class Firmware:
                 self.power.set_system_enabled(True)
                 self.motion.signal_power_restored()
             self.usb_log()
+            self.update_battery_led(now)  # ESP-NOW mode's loop has the battery pulse too
             self.check_sleep_switch(now)
             self.low_battery(now)
             vTaskDelay(LOOP_DELAY_TICKS)
