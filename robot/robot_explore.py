@@ -222,8 +222,8 @@ KNOWN_FINDINGS: tuple[KnownFinding, ...] = (
     KnownFinding("H15", "H15", "h15", (Accept("race", "*", "'WebWS.on"),
                                        Accept("lockset", "*", "'WebWS.on")),
                  "WebWS's callbacks assigned by loopTask while async_tcp may call them"),
-    KnownFinding("H17", "H17", None, (Accept("race", "*", "'ActuatorService."),
-                                      Accept("lockset", "*", "'ActuatorService.")),
+    KnownFinding("H17", "H17", "h17", (Accept("race", "*", "'ActuatorService."),
+                                       Accept("lockset", "*", "'ActuatorService.")),
                  "servo, buzzer and LED state set from loopTask, async_tcp and chime without a "
                  "lock"),
     KnownFinding("H12", "H12", "h12", (Accept("race", "services/drivers/bmi270_driver.py:*"),

@@ -1,6 +1,7 @@
 """The robot's races, classified (issue 16): on the default scenario every race-detector
 finding of the faithful build is one the spec names (a KNOWN_FINDINGS hazard), and with every
-fix option on there is none, but those of hazards that have no fix option yet."""
+fix option on there is none (but of a known hazard that has no fix option, should one be added
+without: none has today)."""
 
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ def test_every_race_of_the_faithful_build_names_a_hazard(faithful):
     unnamed = [str(f).splitlines()[0] for f in faithful if not _named(f, KNOWN_FINDINGS)]
     assert not unnamed, unnamed
     names = {n for f in faithful for n in _named(f, KNOWN_FINDINGS)}
-    assert {"H5", "H7", "H8", "H15"} <= names
+    assert {"H5", "H7", "H8", "H15", "H17"} <= names
 
 
 def test_every_fix_on_leaves_no_race_but_of_hazards_without_a_fix():
@@ -46,3 +47,4 @@ def test_every_fix_on_leaves_no_race_but_of_hazards_without_a_fix():
     no_fix = [k for k in known_accepts(FirmwareFixes.names()) if k.fix is None]
     left = [str(f).splitlines()[0] for f in found if not _named(f, no_fix)]
     assert not left, left
+    assert not no_fix  # every known hazard has its fix option
