@@ -60,7 +60,7 @@ from services.config.robot_config import LOOP_TIMINGS, ROBOT_CONFIG, SYSTEM
 from services.core.bus_locks import I2C_LOCK, I2C_UNLOCK, create_i2c_mutex
 from services.core.pose_bus import PoseBus
 from services.costs import cost
-from services.cv_consumers import InertConsumer
+from services.cv_consumers import make_consumer
 from services.diag_service import DiagService
 from services.drivers.sd_card_driver import SDCardDriver
 from services.droid_chime import (
@@ -161,8 +161,8 @@ class Firmware:
         self.camera = CameraService(fixes)
         self.camera_api = CameraAPI(self.camera)
         self.apriltag = AprilTagService()
-        self.cv_inert: dict[str, InertConsumer] = {}
-        self.calib = CalibService()
+        self.cv_inert: dict[str, Any] = {}  # the other CV consumers, made when first selected
+        self.calib = CalibService(fixes)
         self.espnow = EspNowService(fixes)
         self.portal = ConfigPortalService(self)
         self.cfg_lock = ConfigLock(fixes.h14)  # fix h14 only: the firmware has no such lock
@@ -406,8 +406,8 @@ class Firmware:
         self.ws.on_connect(lambda: self.chime.play(CHIME_CONNECTED))
         self.ws.on_disconnect(lambda: self.chime.play(CHIME_DISCONNECTED))
         self.ws.on_text(self.on_ws_text)
-        # 7: AprilTag (tag 37.5 mm, FOV 66 deg: main.cpp:796); Blob, Contour, TinyML and
-        # FaceDetect are selectable but their processing is not ported (services/cv_consumers.py)
+        # 7: AprilTag (tag 37.5 mm, FOV 66 deg: main.cpp:796); Blob and Contour process their
+        # frames, TinyML and FaceDetect are inert without models (services/cv_consumers.py)
         self.apriltag.begin(self.ws, TAG_SIZE_MM, CAMERA_FOV_H_DEG)
         # 8: the capture task; the port-81 server even if it failed; AprilTag as the consumer
         # (same mode: a pointer swap); the boot-time suspend (waits ~0.6 s for the task)
@@ -444,7 +444,7 @@ class Firmware:
             self.pose_svc.on_april_tags(n, hits)
 
     def select_consumer(self, name: str) -> None:
-        """`"cv"`: AprilTag, none, or a consumer whose processing is not ported."""
+        """`"cv"`: AprilTag, none, or another consumer (services/cv_consumers.make_consumer)."""
         if name == "apriltag":
             self.camera.set_consumer(self.apriltag)
         elif name == "none":
@@ -452,7 +452,7 @@ class Firmware:
         else:
             c = self.cv_inert.get(name)
             if c is None:
-                c = self.cv_inert[name] = InertConsumer(name)
+                c = self.cv_inert[name] = make_consumer(name)
             self.camera.set_consumer(c)
 
     def on_ws_text(self, cmd: TextCommand) -> None:
