@@ -3,11 +3,17 @@
 Every nondeterministic decision of a run goes through ``Kernel.choose(kind, n)``; a strategy
 answers with an integer in ``[0, n)``; 0 is the nominal answer. The kernel logs each non-zero
 answer as ``(index, kind, answer)``, so a run replays exactly from its log.
+
+Plans and replay files name a choice point by a stable :class:`Point` instead of its global
+index: the task, the kind of point and the task's own count of such points (an
+:class:`Addresser` computes it as the run goes). A global index shifts whenever an earlier
+answer changes the schedule; a task's own n-th scheduling point does not move when another
+task is held.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 #: The kinds of choice point, with what their answer means.
 CHOICE_KINDS: dict[str, str] = {
@@ -36,3 +42,115 @@ class Strategy:
 
 class Nominal(Strategy):
     """The nominal schedule: every answer 0 (the kernel also takes this fast path for ``None``)."""
+
+
+class Point(NamedTuple):
+    """A choice point's stable address: the ``n``-th choice of ``kind`` made by ``actor``.
+
+    ``actor`` is the task's name (``name#2`` for the second task created with that name,
+    ``name@b1`` after the first reboot), ``ISR0``/``ISR1`` in an interrupt, ``a|b`` for an
+    "order" choice between core 0's task ``a`` and core 1's task ``b``, and ``boot`` for the
+    tick phase. Holding one task does not renumber another's points, so a plan's answers can be
+    removed and shortened independently.
+    """
+
+    actor: str
+    kind: str
+    n: int
+
+    def __str__(self) -> str:
+        return f"{self.actor}:{self.kind}#{self.n}"
+
+
+class Addresser:
+    """Gives each choice point of one run its :class:`Point`, as the kernel makes it."""
+
+    __slots__ = ("_counts", "_labels", "kernel")
+
+    def __init__(self) -> None:
+        self.kernel: Any = None
+        self._labels: dict[tuple[int, int], str] = {}
+        self._counts: dict[tuple[str, str], int] = {}
+
+    def begin(self, kernel: Any) -> None:
+        """Attach to ``kernel`` (at each boot; counts run on over a reboot)."""
+        self.kernel = kernel
+
+    def copy(self) -> Addresser:
+        """An addresser continuing from this one's counts (a run forked from a snapshot)."""
+        a = Addresser()
+        a.kernel = self.kernel
+        a._labels = dict(self._labels)
+        a._counts = dict(self._counts)
+        return a
+
+    def label(self, task: Any) -> str:
+        """The stable name of ``task`` in this run."""
+        if task is None:
+            return "kernel"
+        k = self.kernel
+        boot = getattr(k, "boot_count", 0) if k is not None else 0
+        key = (boot, task.id)
+        lab = self._labels.get(key)
+        if lab is None:
+            name = task.name
+            nth = sum(1 for t in k.tasks if t.name == name and 0 <= t.id < task.id) \
+                if k is not None and task.id >= 0 else 0
+            lab = name + (f"#{nth + 1}" if nth else "") + (f"@b{boot}" if boot else "")
+            self._labels[key] = lab
+        return lab
+
+    def point(self, kind: str, task: Any) -> Point:
+        """The address of the choice of ``kind`` being made now (``task`` as the kernel gives)."""
+        k = self.kernel
+        if kind == "order" and k is not None:
+            actor = f"{self.label(k.cores[0].current)}|{self.label(k.cores[1].current)}"
+        elif kind == "tick_phase":
+            actor = "boot"
+        else:
+            if task is None and k is not None:
+                task = k.actor
+            actor = self.label(task)
+        key = (actor, kind)
+        n = self._counts.get(key, 0)
+        self._counts[key] = n + 1
+        return Point(actor, kind, n)
+
+
+def point_of(v: Any) -> Point:
+    """A :class:`Point` from a ``Point``, ``(actor, kind, n)`` or ``"actor:kind#n"``."""
+    if isinstance(v, Point):
+        return v
+    if isinstance(v, str):
+        actor, sep, rest = v.rpartition(":")
+        kind, sep2, n = rest.partition("#")
+        if not sep or not sep2 or not n.isdigit():
+            raise ValueError(f"not a choice point {v!r}: expected 'actor:kind#n'")
+        v = (actor, kind, int(n))
+    if not (isinstance(v, tuple | list) and len(v) == 3 and isinstance(v[0], str) and
+            isinstance(v[1], str) and isinstance(v[2], int) and not isinstance(v[2], bool)
+            and v[2] >= 0):
+        raise ValueError(f"not a choice point {v!r}: expected (actor, kind, n >= 0)")
+    if v[1] not in CHOICE_KINDS:
+        raise ValueError(f"not a choice point {v!r}: unknown kind {v[1]!r} (known: "
+                         f"{', '.join(CHOICE_KINDS)})")
+    return Point(v[0], v[1], v[2])
+
+
+class PointLog(Strategy):
+    """The nominal schedule, noting every choice point's :class:`Point` in order (a map from
+    a run's global choice indices to stable addresses)."""
+
+    def __init__(self, max_delay_us: int = 0, addresser: Addresser | None = None) -> None:
+        self.max_delay_us = max_delay_us
+        self.addresser = addresser if addresser is not None else Addresser()
+        self.points: list[Point] = []
+        self.indices: list[int] = []
+
+    def begin(self, kernel: Any) -> None:
+        self.addresser.begin(kernel)
+
+    def choose(self, kind: str, n: int, task: Any, index: int) -> int:
+        self.points.append(self.addresser.point(kind, task))
+        self.indices.append(index)
+        return 0

@@ -11,7 +11,11 @@
 Run 0 is the nominal schedule; run *r* uses ``PCT(seed, r)`` (or ``Random``, or your factory).
 A run fails on a finding of severity ``fail_on`` or worse (kernel crashes and misuse always),
 or when ``check(kernel)`` returns False or raises AssertionError. The failing schedule is then
-minimized by delta debugging over its non-nominal answers, and each kept hold is shortened.
+run again with each choice addressed by its stable :class:`emu.choice.Point` (task, kind, the
+task's own n-th such choice), and minimized by delta debugging over those answers, each kept
+hold then shortened: the result is 1-minimal (dropping any one answer makes the run pass).
+Replay files (version 2) hold the answers by point; version-1 files (global indices) still
+replay, by their indices, and :meth:`Replay.upgraded` converts one.
 """
 
 from __future__ import annotations
@@ -24,16 +28,16 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
-from emu.choice import Strategy
+from emu.choice import Point, Strategy, point_of
 from emu.detectors import Accept, DetectorSet, accepted, default_detectors, from_config, rank
 from emu.errors import Finding
 from emu.focus import InteractionProfile
 from emu.kernel import Kernel
 from emu.replay_file import check_replay, read_replay_json
-from emu.strategies import DEFAULT_MAX_DELAY_US, PCT, Perturb, Random
+from emu.strategies import DEFAULT_MAX_DELAY_US, PCT, Perturb, Plan, Random
 from emu.strategies import Replay as ReplayStrategy
 
 __all__ = [
@@ -42,7 +46,9 @@ __all__ = [
 ]
 
 REPLAY_FORMAT = "bugbot-replay"
-REPLAY_VERSION = 1
+#: 2: the log names choice points by :class:`emu.choice.Point`, ``[actor, kind, n, answer]``;
+#: 1: by global index, ``[index, kind, answer]`` (still read and replayed by index).
+REPLAY_VERSION = 2
 
 Check = Callable[[Kernel], Any]
 
@@ -180,6 +186,7 @@ class ReplayRun(ReplayVerdict):
     reproduced: bool
     same_hash: bool
     divergence: str | None
+    log: list[tuple[Point, int]] = field(default_factory=list)
 
     def run_hash(self) -> str:
         return self.kernel.event_hash()
@@ -199,9 +206,13 @@ def write_replay_json(path: str | os.PathLike[str], data: dict[str, Any]) -> str
 
 @dataclass
 class Replay:
-    """A saved schedule: program, settings and the non-nominal answers, with what it showed."""
+    """A saved schedule: program, settings and the non-nominal answers, with what it showed.
 
-    log: list[tuple[int, str, int]]
+    ``log`` holds the answers by stable point ``(Point, answer)``; a version-1 file's
+    ``index_log`` ``(index, kind, answer)`` is replayed by global index instead (and saved
+    as version 1 again, unless :meth:`upgraded`)."""
+
+    log: list[tuple[Point, int]]
     program: str | None = None
     root: str | None = None
     seed: int = 0
@@ -215,24 +226,36 @@ class Replay:
     event_hash: str | None = None
     runs: int | None = None
     strategy: str | None = None
+    index_log: list[tuple[int, str, int]] | None = None
 
     # ---------------------------------------------------------------- files
 
     def to_json(self) -> dict[str, Any]:
+        if self.index_log is not None:
+            version, log = 1, [list(e) for e in self.index_log]
+        else:
+            version, log = REPLAY_VERSION, [[p.actor, p.kind, p.n, a] for p, a in self.log]
         return {
-            "format": REPLAY_FORMAT, "version": REPLAY_VERSION, "program": self.program,
+            "format": REPLAY_FORMAT, "version": version, "program": self.program,
             "root": self.root, "seed": self.seed, "until_ms": self.until_ms,
             "max_delay_us": self.max_delay_us, "detectors": self.detectors,
             "fail_on": self.fail_on, "accept": self.accept, "check": self.check,
             "finding": self.finding, "event_hash": self.event_hash, "runs": self.runs,
-            "strategy": self.strategy, "log": [list(e) for e in self.log],
+            "strategy": self.strategy, "log": log,
         }
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> Replay:
         """A replay from decoded JSON, validated first (emu.replay_file: ReplayFileError)."""
         check_replay(d, REPLAY_FORMAT, REPLAY_VERSION)
-        return cls(log=[(int(i), str(kd), int(a)) for i, kd, a in d["log"]],
+        if d["version"] == 1:
+            log: list[tuple[Point, int]] = []
+            index_log: list[tuple[int, str, int]] | None = [
+                (int(i), str(kd), int(a)) for i, kd, a in d["log"]]
+        else:
+            log = [(Point(e[0], e[1], e[2]), e[3]) for e in d["log"]]
+            index_log = None
+        return cls(log=log, index_log=index_log,
                    program=d.get("program"), root=d.get("root"), seed=d.get("seed", 0),
                    until_ms=d.get("until_ms"), max_delay_us=d.get("max_delay_us",
                                                                   DEFAULT_MAX_DELAY_US),
@@ -279,17 +302,34 @@ class Replay:
             monitors: Iterable[Any] = ()) -> ReplayRun:
         """Run the saved schedule (extra ``monitors``, e.g. a trace recorder, may watch it)."""
         spec = self.spec(app_main, check)
-        strat = ReplayStrategy(self.log, max_delay_us=self.max_delay_us)
+        replayer: Any
+        if self.index_log is not None:
+            replayer = ReplayStrategy(self.index_log, max_delay_us=self.max_delay_us)
+            strat = Plan((), under=replayer)
+        else:
+            strat = replayer = Plan(self.log, max_delay_us=self.max_delay_us, strict=True)
         k, f = spec.run(strat, monitors)
         try:
-            strat.verify()
+            replayer.verify()
         except Exception:  # noqa: BLE001 - divergence is reported, not raised
             pass
         exp = self.expected
         reproduced = (same_failure(exp, f) if exp is not None else f is None) and \
-            strat.diverged is None
+            replayer.diverged is None
         same = self.event_hash is None or k.event_hash() == self.event_hash  # None: not saved
-        return ReplayRun(k, f, reproduced, same, strat.diverged)
+        return ReplayRun(k, f, reproduced, same, replayer.diverged, list(strat.log))
+
+    def upgraded(self, app_main: Callable[[], Any] | None = None, *,
+                 check: Check | None = None) -> Replay:
+        """This replay in the current version (answers by point), by running it once.
+
+        ValueError unless the run reproduces the saved failure with the saved event hash."""
+        if self.index_log is None:
+            return self
+        r = self.run(app_main, check=check)
+        if not r.ok:
+            raise ValueError(f"cannot upgrade a replay that does not reproduce: {r}")
+        return replace(self, log=r.log, index_log=None)
 
 
 def _finding_json(f: Finding) -> dict[str, Any]:
@@ -301,28 +341,31 @@ def _finding_json(f: Finding) -> dict[str, Any]:
 # ---------------------------------------------------------------------- minimization
 
 
-def minimize(spec: RunSpec, log: Sequence[Sequence[Any]], target: Finding, *,
-             max_runs: int = 2000) -> tuple[list[tuple[int, int]], int]:
-    """Delta-debug ``log`` to a 1-minimal plan still showing ``target``; shorten each hold.
+def minimize(spec: RunSpec, log: Sequence[tuple[Any, int]], target: Finding, *,
+             max_runs: int = 2000, shorten: bool = True) -> tuple[list[tuple[Point, int]], int]:
+    """Delta-debug ``log`` ``[(Point, answer), ...]`` to a 1-minimal plan still showing
+    ``target``; then (``shorten``) give each kept answer the smallest value that still fails.
 
-    Returns the plan ``[(index, answer), ...]`` and the number of runs spent.
+    Points are stable (a task's own n-th choice of a kind), so dropping one answer does not
+    move another to a different choice point. Returns the plan and the runs spent. The plan is
+    1-minimal unless the ``max_runs`` budget ran out first.
     """
     budget = [max_runs]
 
-    def fails(plan: Sequence[tuple[int, int]]) -> bool:
+    def fails(plan: Sequence[tuple[Point, int]]) -> bool:
         if budget[0] <= 0:
             return False
         budget[0] -= 1
-        _, f = spec.run(Perturb(plan, max_delay_us=spec.max_delay_us))
+        _, f = spec.run(Plan(plan, max_delay_us=spec.max_delay_us))
         return same_failure(target, f)
 
-    items = [(int(e[0]), int(e[-1])) for e in log]
+    items = [(point_of(p), int(a)) for p, a in log]
     if not fails([]):
         items = _ddmin(items, fails)
     else:
         items = []
     # shorten each answer: the smallest that still fails (binary search; each step validated)
-    for j in range(len(items)):
+    for j in range(len(items) if shorten else 0):
         i, a = items[j]
         lo, hi = 1, a
         while lo < hi and budget[0] > 0:
@@ -333,10 +376,19 @@ def minimize(spec: RunSpec, log: Sequence[Sequence[Any]], target: Finding, *,
                 items = trial
             else:
                 lo = mid + 1
+    # a shortened answer may make another one unneeded: drop answers until none can go
+    j = 0
+    while shorten and len(items) > 1 and j < len(items) and budget[0] > 0:
+        fewer = items[:j] + items[j + 1:]
+        if fails(fewer):
+            items, j = fewer, 0
+        else:
+            j += 1
     return items, max_runs - budget[0]
 
 
-def _ddmin(items: list[tuple[int, int]], fails: Callable[[list], bool]) -> list[tuple[int, int]]:
+def _ddmin(items: list[tuple[Point, int]],
+           fails: Callable[[list], bool]) -> list[tuple[Point, int]]:
     """Zeller's ddmin: a 1-minimal sublist of ``items`` for which ``fails`` holds."""
     n = 2
     while len(items) >= 2:
@@ -382,15 +434,15 @@ class ExploreResult:
         return self.runs / self.elapsed_s if self.elapsed_s > 0 else float("inf")
 
     @property
-    def plan(self) -> list[tuple[int, str, int]]:
-        """The minimized schedule's non-nominal answers ``(index, kind, answer)``."""
+    def plan(self) -> list[tuple[Point, int]]:
+        """The minimized schedule's non-nominal answers ``(Point, answer)``."""
         return list(self.replay.log) if self.replay else []
 
     def __str__(self) -> str:
         if not self.failed:
             return f"explore: no failure in {self.runs} runs ({self.runs_per_s:.0f} runs/s)"
         assert self.replay is not None
-        plan = ", ".join(f"#{i} {kd}={a}" for i, kd, a in self.replay.log) or "nominal"
+        plan = ", ".join(f"{p}={a}" for p, a in self.replay.log) or "nominal"
         return (f"explore: FAILED after {self.runs} runs\n{self.finding}\nminimal schedule "
                 f"({len(self.replay.log)} of {self.original_choices} answers): {plan}")
 
@@ -490,26 +542,30 @@ def explore(app_main: Callable[[], Any], *, runs: int = 1000,
     if fail_run is None:
         return ExploreResult(False, None, done, None, kernel, elapsed_s=time.perf_counter() - t0,
                              choice_points=n_points, warnings=list(warnings.values()))
-    # re-run the failing schedule here (in the parallel case it ran elsewhere)
-    kernel, finding = spec.run(make_strategy(strategy, fail_run, **params))
+    # re-run the failing schedule here (in the parallel case it ran elsewhere), its answers
+    # logged by stable point
+    rec = Plan((), under=make_strategy(strategy, fail_run, **params))
+    kernel, finding = spec.run(rec)
     assert finding is not None, "exploration is deterministic: the failing run must fail again"
-    original = list(kernel.choice_log)
+    original = list(rec.log)
     n_min = 0
     if minimize_failure and original:
         plan, n_min = minimize(spec, original, finding)
-        k2, f2 = spec.run(Perturb(plan, max_delay_us=max_delay_us))
+        small = Plan(plan, max_delay_us=max_delay_us)
+        k2, f2 = spec.run(small)
         if same_failure(finding, f2):
-            kernel, finding = k2, f2
-    replay = _replay_of(spec, kernel, finding, program or program_spec(app_main), app_main,
-                        detectors, strategy, fail_run + 1)
+            kernel, finding, rec = k2, f2, small
+    replay = _replay_of(spec, kernel, finding, rec.log, program or program_spec(app_main),
+                        app_main, detectors, strategy, fail_run + 1)
     return ExploreResult(True, finding, fail_run + 1, replay, kernel, len(original), n_min,
                          time.perf_counter() - t0, n_points, list(warnings.values()))
 
 
-def _replay_of(spec: RunSpec, k: Kernel, f: Finding, program: str | None, app_main: Any,
-               detectors: DetectorSet | None, strategy: Any, runs: int) -> Replay:
+def _replay_of(spec: RunSpec, k: Kernel, f: Finding, log: Sequence[tuple[Point, int]],
+               program: str | None, app_main: Any, detectors: DetectorSet | None,
+               strategy: Any, runs: int) -> Replay:
     return Replay(
-        log=[tuple(e) for e in k.choice_log], program=program,
+        log=list(log), program=program,
         root=_import_root(app_main), seed=spec.seed, until_ms=spec.until_ms,
         max_delay_us=spec.max_delay_us,
         detectors=detectors.config() if detectors is not None else None,

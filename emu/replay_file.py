@@ -144,13 +144,39 @@ def check_replay(d: Any, fmt: str, version: int) -> None:
     _accept_list("accept", d.get("accept", []))
     _finding(d.get("finding"))
     _detectors(d.get("detectors"))
-    log = d.get("log")
+    check_log(d.get("log"), v)
+
+
+def check_log(log: Any, version: int) -> None:
+    """Raise ReplayFileError unless ``log`` is a version-``version`` choice log: version 1
+    ``[index, kind, answer]`` (global indices), version 2 ``[actor, kind, n, answer]`` (stable
+    points: the actor's own n-th choice of the kind, each point at most once)."""
+    from emu.choice import CHOICE_KINDS
+    if version == 1:
+        shape = "[index >= 0, kind, answer >= 0]"
+    else:
+        shape = "[actor, kind, n >= 0, answer >= 1]"
     if not isinstance(log, list):
-        raise ReplayFileError("log", log, "must be a list of [index, kind, answer] entries")
+        raise ReplayFileError("log", log, f"must be a list of {shape} entries")
+    seen: set[tuple[str, str, int]] = set()
     for i, e in enumerate(log):
-        if not (isinstance(e, list) and len(e) == 3 and _int(e[0]) and e[0] >= 0 and
-                isinstance(e[1], str) and _int(e[2]) and e[2] >= 0):
-            raise ReplayFileError(f"log[{i}]", e, "must be [index >= 0, kind, answer >= 0]")
+        if version == 1:
+            ok = (isinstance(e, list) and len(e) == 3 and _int(e[0]) and e[0] >= 0 and
+                  isinstance(e[1], str) and _int(e[2]) and e[2] >= 0)
+        else:
+            ok = (isinstance(e, list) and len(e) == 4 and isinstance(e[0], str) and e[0] and
+                  isinstance(e[1], str) and _int(e[2]) and e[2] >= 0 and _int(e[3]) and
+                  e[3] >= 1)
+        if not ok:
+            raise ReplayFileError(f"log[{i}]", e, f"must be {shape}")
+        if version >= 2:
+            if e[1] not in CHOICE_KINDS:
+                raise ReplayFileError(f"log[{i}]", e, f"unknown kind {e[1]!r} (known: "
+                                      f"{', '.join(CHOICE_KINDS)})")
+            key = (e[0], e[1], e[2])
+            if key in seen:
+                raise ReplayFileError(f"log[{i}]", e, "names a choice point already answered")
+            seen.add(key)
 
 
 def read_replay_json(path: str | os.PathLike[str]) -> Any:

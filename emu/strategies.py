@@ -3,14 +3,18 @@
 * :class:`Random` — every choice drawn at random (delays at a small rate).
 * :class:`PCT` — probabilistic concurrency testing (Burckhardt et al., ASPLOS 2010) adapted to
   two cores in virtual time; see the class for the depth-d guarantee as it holds here.
-* :class:`Perturb` — the nominal schedule except at a few listed choice indices: the form
-  Hypothesis draws and shrinks, so a failure ends as one or two perturbations.
-* :class:`Replay` — answers from a kernel's ``choice_log``, noting any divergence.
+* :class:`Plan` — the nominal schedule (or another strategy's) except at a few listed choice
+  points, each named by its stable :class:`emu.choice.Point` (task, kind, the task's own n-th
+  such point): the form Hypothesis draws and shrinks, minimization reduces and replay files
+  hold. Any strategy run under ``Plan((), under=s)`` logs its answers by point.
+* :class:`Perturb` — the nominal schedule except at listed *global* choice indices (a
+  low-level tool: an index names a different point as soon as an earlier answer changes).
+* :class:`Replay` — answers from a kernel's ``choice_log`` (global indices), noting any
+  divergence: the run as recorded, for version-1 replay files.
 
 Every strategy answers a choice point ``choose(kind, n, task, index)`` with ``0 <= a < n``; 0 is
-the nominal answer. Indices before the first non-zero answer are the same in every run of a
-program, so a perturbation at index *i* is well defined; later indices belong to the perturbed
-run, which is itself deterministic.
+the nominal answer. ``index`` counts every choice of the run; a :class:`emu.choice.Point` counts
+only one task's own choices of one kind, so holding task A does not renumber task B's points.
 """
 
 from __future__ import annotations
@@ -19,10 +23,10 @@ import random
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-from emu.choice import Nominal, Strategy
+from emu.choice import Addresser, Nominal, Point, Strategy, point_of
 
 __all__ = [
-    "DEFAULT_MAX_DELAY_US", "Nominal", "PCT", "Perturb", "Random", "Replay", "delay_ladder",
+    "DEFAULT_MAX_DELAY_US", "Nominal", "PCT", "Perturb", "Plan", "Random", "Replay", "delay_ladder",
     "pct_bound",
 ]
 
@@ -172,6 +176,77 @@ class PCT(Strategy):
 
     def __repr__(self) -> str:
         return f"PCT(seed={self.seed}, depth={self.depth}, k={self.k})"
+
+
+class Plan(Strategy):
+    """Answers at stable choice points ``[(Point, answer), ...]``; elsewhere ``under``'s (or 0).
+
+    Every choice is addressed (:class:`emu.choice.Addresser`) and each non-zero answer logged in
+    ``log`` as ``(Point, answer)``, so ``Plan((), under=s)`` records any strategy's run in the
+    form that replays it. ``hits`` lists the plan's own entries as reached. A drawn plan clips
+    an answer too large for its choice to ``n - 1``; a ``strict`` plan (a replay) instead notes
+    the divergence in ``diverged`` and answers 0, and :meth:`verify` checks every entry was
+    reached. ``addresser`` continues another run's counts (a schedule forked from a snapshot).
+    """
+
+    def __init__(self, plan: Iterable[tuple[Any, int]] = (), *, under: Strategy | None = None,
+                 max_delay_us: int = DEFAULT_MAX_DELAY_US, strict: bool = False,
+                 addresser: Addresser | None = None) -> None:
+        self.plan: dict[Point, int] = {}
+        for p, a in plan:
+            if isinstance(a, bool) or not isinstance(a, int) or a < 0:
+                raise ValueError(f"plan answer for {p} must be an integer >= 0, not {a!r}")
+            if a > 0:
+                self.plan[point_of(p)] = a
+        self.under = under
+        self.strict = strict
+        mx = under.max_delay_us if under is not None else max_delay_us
+        if strict:
+            mx = max([mx] + [a for p, a in self.plan.items() if p.kind == "delay"])
+        self.max_delay_us = mx
+        self.addresser = addresser if addresser is not None else Addresser()
+        self.log: list[tuple[Point, int]] = []
+        self.hits: list[tuple[Point, int]] = []
+        self.diverged: str | None = None
+
+    def begin(self, kernel: Any) -> None:
+        self.addresser.begin(kernel)
+        if self.under is not None:
+            self.under.begin(kernel)
+
+    def choose(self, kind: str, n: int, task: Any, index: int) -> int:
+        p = self.addresser.point(kind, task)
+        a = self.plan.get(p)
+        if a is None:
+            a = self.under.choose(kind, n, task, index) if self.under is not None else 0
+        else:
+            if a >= n:
+                if self.strict:
+                    if self.diverged is None:
+                        self.diverged = (f"choice {p}: the plan says {a}, the run offers "
+                                         f"{n} options")
+                    return 0
+                a = n - 1
+            self.hits.append((p, a))
+        if a:
+            self.log.append((p, a))
+        return a
+
+    def verify(self) -> None:
+        """Raise :class:`Divergence` unless every entry was reached with an answer that fits."""
+        if self.diverged is None and len(self.hits) != len(self.plan):
+            seen = {p for p, _ in self.hits}
+            missing = [str(p) for p in self.plan if p not in seen]
+            self.diverged = (f"the run reached {len(self.plan) - len(missing)} of the "
+                             f"{len(self.plan)} planned choices (not {', '.join(missing[:3])}"
+                             f"{', ...' if len(missing) > 3 else ''})")
+        if self.diverged is not None:
+            raise Divergence(self.diverged)
+
+    def __repr__(self) -> str:
+        entries = ", ".join(f"{p}={a}" for p, a in self.plan.items())
+        under = f", under={self.under!r}" if self.under is not None else ""
+        return f"Plan([{entries}]{under})"
 
 
 class Perturb(Strategy):

@@ -10,7 +10,11 @@
 
 A robot schedule is the nominal boot up to ``after_ms`` followed by a window of ``window_ms``
 in which a strategy answers the choice points; its indices are counted from the window's first
-choice (rebased), so PCT's change points and a Hypothesis plan land in the window. Detectors,
+choice (rebased), so PCT's change points land in the window. Plans, minimized schedules and
+replay files name choice points by :class:`emu.choice.Point` (a task's own n-th choice of a
+kind), counted from boot: the boot runs under an addressing :class:`emu.strategies.Plan` and
+the window's strategy continues its counts, so a point means the same from a snapshot and
+from scratch. Detectors,
 extra monitors and the strategy's random streams are made when the window starts; a check
 ``check(robot)`` judges the robot after it.
 
@@ -18,7 +22,8 @@ With ``snapshot="fork"`` (the default where the platform forks) each worker boot
 every window in a child forked from the booted state; the child copies the emulated LittleFS
 first, so no schedule sees another's files. ``snapshot="scratch"`` builds and boots the robot
 for every schedule instead; both give the same results, bit for bit (the same event hashes).
-A replay file of a robot schedule stores the absolute choice indices and replays from scratch.
+A replay file of a robot schedule stores the window's answers by point and replays from
+scratch (version-1 files, absolute global indices, still replay by index).
 """
 
 from __future__ import annotations
@@ -31,11 +36,11 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from emu.choice import Strategy
+from emu.choice import Point, PointLog, Strategy
 from emu.detectors import (
     DETECTORS,
     Accept,
@@ -61,8 +66,9 @@ from emu.explore import (
     same_failure,
     write_replay_json,
 )
+from emu.replay_file import ReplayFileError, check_log
 from emu.snapshot import DEFAULT_TIMEOUT_S, ChildFailed, ForkPool, fork_available, run_forked
-from emu.strategies import DEFAULT_MAX_DELAY_US, Perturb
+from emu.strategies import DEFAULT_MAX_DELAY_US, Plan
 from emu.strategies import Replay as ReplayStrategy
 
 __all__ = [
@@ -147,8 +153,12 @@ class RobotTarget:
         return explore_robot(self, **kw)
 
     def choice_points(self, *, max_delay_us: int = DEFAULT_MAX_DELAY_US) -> int:
-        """Choice points of the nominal window (for :func:`emu.testing.schedules`)."""
+        """Choice points of the nominal window."""
         return window_choice_points(self, max_delay_us=max_delay_us)
+
+    def nominal_points(self, *, max_delay_us: int = DEFAULT_MAX_DELAY_US) -> Any:
+        """The nominal window's points (:class:`emu.testing.NominalPoints`, for schedules())."""
+        return window_nominal_points(self, max_delay_us=max_delay_us)
 
     def run_schedule(self, schedule: Any, **kw: Any) -> Any:
         """:func:`run_robot_schedule` of this target (what emu.testing.run_schedule calls)."""
@@ -341,7 +351,7 @@ class WindowResult:
 
     finding: dict[str, Any] | None
     event_hash: str
-    log: list[tuple[int, str, int]]
+    log: list[tuple[Point, int]]  # the window's non-nominal answers by point
     base: int
     window_choices: int
     warnings: list[dict[str, Any]] = field(default_factory=list)
@@ -349,6 +359,8 @@ class WindowResult:
     divergence: str | None = None
     end_ms: float = 0.0
     points: tuple[int, ...] | None = None  # "profile" jobs: the focus points, window-relative
+    nominal: tuple[Point, ...] | None = None  # "profile" jobs: every point of the window
+    focus: tuple[Point, ...] | None = None  # "profile" jobs: the focus points as points
 
     @property
     def failure(self) -> Finding | None:
@@ -373,24 +385,39 @@ class WindowSpec:
     max_delay_us: int = DEFAULT_MAX_DELAY_US
     strategy: Any = "pct"
 
-    def strategy_of(self, job: tuple[Any, ...]) -> tuple[Strategy, bool]:
-        """The strategy of ``job`` and whether its indices are window-relative (rebased).
+    def strategy_of(self, job: tuple[Any, ...], addresser: Any, base: int
+                    ) -> tuple[Strategy, Any]:
+        """The strategy to install for ``job`` and the object whose ``log`` (answers by
+        point) and ``diverged`` tell what it did; ``addresser`` continues the boot's counts,
+        ``base`` is the window's first global index (index-based strategies are rebased).
 
-        Jobs: ``("run", r, params)`` explore's run *r*; ``("plan", plan)`` a Perturb plan;
-        ``("schedule", s)`` a drawn :class:`emu.testing.Schedule`; ``("replay", log)`` a saved
-        log with absolute indices; ``("profile",)`` the nominal window, measuring the focus
-        strategy's points (:mod:`emu.focus`)."""
+        Jobs: ``("run", r, params)`` explore's run *r*; ``("plan", plan)`` a plan of
+        ``(Point, answer)`` (a bare int: a window-relative index); ``("schedule", s)`` a drawn
+        :class:`emu.testing.Schedule`; ``("replay", log)`` a saved log by point;
+        ``("replay_index", log)`` a version-1 log with absolute indices; ``("profile",)`` the
+        nominal window, noting its points and the focus strategy's (:mod:`emu.focus`)."""
+        from emu.testing import Schedule
         kind = job[0]
+        mx = self.max_delay_us
         if kind == "profile":
-            return Perturb((), max_delay_us=self.max_delay_us), True
+            log = PointLog(mx, addresser)
+            return Rebased(log, base), log
         if kind == "run":
-            return make_strategy(self.strategy, job[1], **job[2]), True
-        if kind == "plan":
-            return Perturb(job[1], max_delay_us=self.max_delay_us), True
-        if kind == "schedule":
-            return job[1].strategy(), True
+            rec = Plan((), under=Rebased(make_strategy(self.strategy, job[1], **job[2]), base),
+                       addresser=addresser)
+            return rec, rec
+        if kind in ("plan", "schedule"):
+            sched = job[1] if kind == "schedule" else Schedule(tuple(job[1]), max_delay_us=mx)
+            plan = sched.strategy(addresser=addresser)
+            return Rebased(plan, base), plan
         if kind == "replay":
-            return ReplayStrategy(job[1], max_delay_us=self.max_delay_us), False
+            plan = Plan(job[1], max_delay_us=mx, strict=True, addresser=addresser)
+            return plan, plan
+        if kind == "replay_index":
+            rep = ReplayStrategy(job[1], max_delay_us=mx)
+            rec = Plan((), under=rep, addresser=addresser)
+            rec.diverged_of = rep  # type: ignore[attr-defined]
+            return rec, rec
         raise ValueError(f"unknown robot job {kind!r}")
 
 
@@ -400,7 +427,8 @@ class Booted:
     def __init__(self, spec: WindowSpec, monitors: Iterable[Any] = ()) -> None:
         self.spec = spec
         t = spec.target
-        self.robot = t.build(Perturb((), max_delay_us=spec.max_delay_us))
+        self.boot_plan = Plan((), max_delay_us=spec.max_delay_us)  # addresses the boot's points
+        self.robot = t.build(self.boot_plan)
         for m in monitors:  # e.g. a recorder of the whole run (replay --trace)
             self.robot.kernel.attach(m)
         self.robot.run(until_ms=t.after_ms)
@@ -414,8 +442,8 @@ class Booted:
         k = robot.kernel
         if private_fs:
             _private_littlefs(robot)
-        strat, rebased = spec.strategy_of(job)
-        _install(k, Rebased(strat, self.base) if rebased else strat)
+        strat, played = spec.strategy_of(job, self.boot_plan.addresser, self.base)
+        _install(k, strat)
         dets = None
         if spec.detectors is not None:
             dets = _detectors_from_config(spec.detectors, dict(spec.names))
@@ -433,12 +461,13 @@ class Booted:
         if not k.ended:
             robot.run(until_ms=spec.target.until_ms)
         divergence = None
-        if isinstance(strat, ReplayStrategy):
+        if job[0] in ("replay", "replay_index"):
+            checked = getattr(played, "diverged_of", played)
             try:
-                strat.verify()
+                checked.verify()
             except Exception:  # noqa: BLE001 - divergence is reported, not raised
                 pass
-            divergence = strat.diverged
+            divergence = checked.diverged
         f, kernel_accepted = self.verdict()
         counts = dict(dets.counts) if dets is not None else {}
         for n, c in kernel_accepted.items():
@@ -446,12 +475,17 @@ class Booted:
         warnings = [_finding_json(w) for w in k.findings if w.severity == "warning"]
         if private_fs and robot._temp is not None:
             shutil.rmtree(robot._temp, ignore_errors=True)  # the child's copy of the LittleFS
-        points = None if profile is None else tuple(
-            i - self.base for i in profile.points() if i >= self.base)
+        points = nominal = focus = None
+        if profile is not None:
+            points = tuple(i - self.base for i in profile.points() if i >= self.base)
+            nominal = tuple(played.points)
+            at = dict(zip(played.indices, played.points, strict=True))  # window-relative
+            points = tuple(i for i in points if i in at)
+            focus = tuple(at[i] for i in points)
+        log = [] if job[0] == "profile" else list(played.log)
         return WindowResult(_finding_json(f) if f is not None else None, k.event_hash(),
-                            [tuple(e) for e in k.choice_log], self.base,
-                            k.n_choices - self.base, warnings, counts, divergence,
-                            k.now_ns / 1e6, points)
+                            log, self.base, k.n_choices - self.base, warnings, counts,
+                            divergence, k.now_ns / 1e6, points, nominal, focus)
 
     def verdict(self) -> tuple[Finding | None, dict[str, int]]:
         """The first finding at ``fail_on`` or worse not accepted, else a failed check."""
@@ -677,10 +711,10 @@ class RobotExploreResult(ExploreResult):
         elif self.replay is None:
             body = f"explore: FAILED after {self.runs} schedules\n{self.finding}"
         else:
-            plan = ", ".join(f"#{i} {kd}={a}" for i, kd, a in self.replay.log) or "nominal"
+            plan = ", ".join(f"{p}={a}" for p, a in self.replay.log) or "nominal"
             body = (f"explore: FAILED after {self.runs} schedules\n{self.finding}\nminimal "
-                    f"schedule ({len(self.replay.log)} of {self.original_choices} answers, "
-                    f"absolute indices): {plan}")
+                    f"schedule ({len(self.replay.log)} of {self.original_choices} answers): "
+                    f"{plan}")
         acc = "; ".join(f"{n} x{c}" for n, c in sorted(self.accepted.items()))
         return f"{head}\n{body}" + (f"\naccepted: {acc}" if acc else "\naccepted: nothing")
 
@@ -786,21 +820,7 @@ def explore_robot(target: RobotTarget, *, runs: int = 100,
         original = list(res.log)
         n_min = 0
         if finding.kind != "child_crash" and minimize_failure and original:
-            base = res.base
-
-            class _Spec:  # what minimize() needs: run(strategy) -> (kernel, finding)
-                max_delay_us = spec.max_delay_us
-
-                @staticmethod
-                def run(strat: Any) -> tuple[None, Finding | None]:
-                    plan = sorted(strat.plan.items())
-                    return None, runner.run(("plan", plan)).failure
-
-            rel = [(i - base, kd, a) for i, kd, a in original]
-            plan, n_min = minimize(_Spec(), rel, finding)  # type: ignore[arg-type]
-            res2 = runner.run(("plan", plan))
-            if same_failure(finding, res2.failure):
-                res, finding = res2, res2.failure
+            res, finding, n_min = _minimized(runner, spec, res, finding)
         replay = None
         if finding is not None and finding.kind != "child_crash":
             replay = RobotReplay.of(spec, res, finding, strategy, fail_run + 1)
@@ -811,6 +831,26 @@ def explore_robot(target: RobotTarget, *, runs: int = 100,
                                   hashes=hashes, first_s=first_s)
     finally:
         runner.close()
+
+
+def _minimized(runner: Any, spec: WindowSpec, res: WindowResult, finding: Finding, *,
+               max_runs: int = 2000) -> tuple[WindowResult, Finding, int]:
+    """``res``'s answers delta-debugged to a 1-minimal plan of points (run by ``runner``)."""
+
+    class _Spec:  # what minimize() needs: run(strategy) -> (kernel, finding)
+        max_delay_us = spec.max_delay_us
+
+        @staticmethod
+        def run(strat: Any) -> tuple[None, Finding | None]:
+            return None, runner.run(("plan", list(strat.plan.items()))).failure
+
+    plan, n_min = minimize(_Spec(), res.log, finding,  # type: ignore[arg-type]
+                           max_runs=max_runs)
+    res2 = runner.run(("plan", plan))
+    if same_failure(finding, res2.failure):
+        assert res2.failure is not None
+        return res2, res2.failure, n_min
+    return res, finding, n_min
 
 
 _RUNNERS: dict[Any, LocalRunner] = {}
@@ -837,32 +877,72 @@ def _close_runners() -> None:
 def run_robot_schedule(target: RobotTarget, schedule: Any, *,
                        detectors: DetectorSet | str | None = "default", accept: Iterable[Any] = (),
                        fail_on: str = "error", replay_dir: str | None = None,
-                       name: str | None = None) -> WindowResult:
+                       name: str | None = None, minimize: bool = True) -> WindowResult:
     """Run one drawn schedule in ``target``'s window; raise ScheduleFailure if it fails.
 
-    The window is forked from a boot kept for this process (one per target and settings). On
-    failure the replay is saved as ``<replay_dir>/<test name>.json`` (as for programs)."""
-    from emu.testing import ScheduleFailure, _default_replay_dir, _test_name
+    The window is forked from a boot kept for this process (one per target and settings). A
+    failing schedule of a seeded strategy or of two or more answers is first reduced to a
+    1-minimal plan of points (``minimize``; at most 100 more windows). On failure the replay is
+    saved as ``<replay_dir>/<test name>.json`` (as for programs)."""
+    from emu.testing import (
+        Schedule,
+        ScheduleFailure,
+        _default_replay_dir,
+        _test_name,
+        searching,
+    )
     rules, names = _accept_rules(accept, target.fixes)
     spec = WindowSpec(target, _detector_config(detectors, rules), rules, tuple(names.items()),
                       fail_on, schedule.max_delay_us)
-    res = shared_runner(spec).run(("schedule", schedule))
-    f = res.failure
-    if f is None:
+    runner = shared_runner(spec)
+    drawn = schedule
+    for schedule in drawn.runs():
+        res = runner.run(("schedule", schedule))
+        if res.failure is not None:
+            break
+    else:
         return res
+    f = res.failure
+    assert f is not None
+    if searching():  # Hypothesis's search or shrink: its final run minimizes and saves
+        raise ScheduleFailure(f, schedule, None, None, drawn)
+    if minimize and f.kind != "child_crash" and (schedule.seed is not None or len(res.log) > 1
+                                                 or any(isinstance(p, int)
+                                                        for p, _ in schedule.plan)):
+        res, f, _ = _minimized(runner, spec, res, f, max_runs=100)
+        schedule = Schedule(tuple(res.log), max_delay_us=schedule.max_delay_us)
     path = None
     if replay_dir != "" and f.kind != "child_crash":
         rep = RobotReplay.of(spec, res, f, "hypothesis", 1)
         path = rep.save(os.path.join(replay_dir or _default_replay_dir(),
                                      (name or _test_name(target.run_schedule)) + ".json"))
-    raise ScheduleFailure(f, schedule, path, None)  # type: ignore[arg-type]
+    raise ScheduleFailure(f, schedule, path, None, drawn)
 
 
 def window_choice_points(target: RobotTarget, *, max_delay_us: int = DEFAULT_MAX_DELAY_US
                          ) -> int:
-    """Choice points of the nominal window of ``target`` (the range plans index into)."""
-    spec = WindowSpec(target, None, max_delay_us=max_delay_us)
-    return max(1, shared_runner(spec).run(("plan", ())).window_choices)
+    """How many choice points the nominal window of ``target`` has."""
+    return max(1, len(window_nominal_points(target, max_delay_us=max_delay_us).points))
+
+
+_NOMINAL: dict[Any, Any] = {}
+
+
+def window_nominal_points(target: RobotTarget, *, max_delay_us: int = DEFAULT_MAX_DELAY_US
+                          ) -> Any:
+    """The nominal window's points and focus points (:class:`emu.testing.NominalPoints`,
+    measured once per process)."""
+    from emu.testing import NominalPoints
+    key = (target, max_delay_us)
+    got = _NOMINAL.get(key)
+    if got is None:
+        spec = WindowSpec(target, None, max_delay_us=max_delay_us)
+        res = shared_runner(spec).run(("profile",))
+        if res.nominal is None:
+            raise RuntimeError(f"the nominal window of {target.describe()} did not complete: "
+                               f"{res.finding}")
+        got = _NOMINAL[key] = NominalPoints(res.nominal, res.focus or (), res.points or ())
+    return got
 
 
 # ---------------------------------------------------------------------- replay files
@@ -870,9 +950,10 @@ def window_choice_points(target: RobotTarget, *, max_delay_us: int = DEFAULT_MAX
 
 @dataclass
 class RobotReplay:
-    """A saved robot schedule: the target, settings, the absolute choice log, what it showed."""
+    """A saved robot schedule: the target, settings, the window's answers by point (a version-1
+    file's ``index_log``: absolute global indices), what it showed."""
 
-    log: list[tuple[int, str, int]]
+    log: list[tuple[Point, int]]
     scenario: str | None = None
     fixes: list[str] = field(default_factory=list)
     robot_seed: int | None = None
@@ -891,6 +972,7 @@ class RobotReplay:
     event_hash: str | None = None
     runs: int | None = None
     strategy: str | None = None
+    index_log: list[tuple[int, str, int]] | None = None
 
     @classmethod
     def of(cls, spec: WindowSpec, res: WindowResult, f: Finding | None, strategy: Any,
@@ -902,7 +984,7 @@ class RobotReplay:
                 raise ValueError(f"the robot's {what} {fn!r} is not a module-level function, "
                                  f"so a replay file cannot name it")
         root = _import_root(t.check or t.rig) if (t.check or t.rig) else None
-        return cls(log=[tuple(e) for e in res.log], scenario=t.scenario, fixes=list(t.fixes),
+        return cls(log=list(res.log), scenario=t.scenario, fixes=list(t.fixes),
                    robot_seed=t.seed, after_ms=t.after_ms, window_ms=t.window_ms,
                    rig=program_spec(t.rig) if t.rig else None,
                    check=program_spec(t.check) if t.check else None, profile=t.profile,
@@ -918,8 +1000,12 @@ class RobotReplay:
     # ---------------------------------------------------------------- files
 
     def to_json(self) -> dict[str, Any]:
+        if self.index_log is not None:
+            version, log = 1, [list(e) for e in self.index_log]
+        else:
+            version, log = REPLAY_VERSION, [[p.actor, p.kind, p.n, a] for p, a in self.log]
         return {
-            "format": REPLAY_FORMAT, "version": REPLAY_VERSION, "target": "robot",
+            "format": REPLAY_FORMAT, "version": version, "target": "robot",
             "program": "robot",
             "robot": {"scenario": self.scenario, "fixes": list(self.fixes),
                       "seed": self.robot_seed, "after_ms": self.after_ms,
@@ -928,7 +1014,7 @@ class RobotReplay:
             "root": self.root, "max_delay_us": self.max_delay_us, "detectors": self.detectors,
             "fail_on": self.fail_on, "accept": self.accept, "accept_names": self.accept_names,
             "finding": self.finding, "event_hash": self.event_hash, "runs": self.runs,
-            "strategy": self.strategy, "log": [list(e) for e in self.log],
+            "strategy": self.strategy, "log": log,
         }
 
     @classmethod
@@ -936,17 +1022,24 @@ class RobotReplay:
         if d.get("format") != REPLAY_FORMAT or d.get("target") != "robot":
             raise ValueError("not a bugbot robot replay file (format or target field missing)")
         v = d.get("version")
-        if not isinstance(v, int) or v > REPLAY_VERSION:
-            raise ValueError(f"replay file version {v!r}; this emulator reads up to "
-                             f"{REPLAY_VERSION}")
+        if not isinstance(v, int) or isinstance(v, bool) or not 1 <= v <= REPLAY_VERSION:
+            raise ValueError(f"replay file version {v!r}; this emulator reads versions "
+                             f"1..{REPLAY_VERSION}")
         r = d.get("robot")
         if not isinstance(r, dict):
             raise ValueError("robot replay file: the 'robot' field must be an object")
         try:
-            log = [(int(i), str(kd), int(a)) for i, kd, a in d["log"]]
-        except (KeyError, TypeError, ValueError) as e:
-            raise ValueError(f"robot replay file: bad 'log' ({e})") from e
-        return cls(log=log, scenario=r.get("scenario"), fixes=list(r.get("fixes", [])),
+            check_log(d.get("log"), v)
+        except ReplayFileError as e:
+            raise ValueError(f"robot replay file: {e}") from e
+        log: list[tuple[Point, int]] = []
+        index_log = None
+        if v == 1:
+            index_log = [(int(i), str(kd), int(a)) for i, kd, a in d["log"]]
+        else:
+            log = [(Point(e[0], e[1], e[2]), e[3]) for e in d["log"]]
+        return cls(log=log, index_log=index_log, scenario=r.get("scenario"),
+                   fixes=list(r.get("fixes", [])),
                    robot_seed=r.get("seed"), after_ms=float(r.get("after_ms", 4000.0)),
                    window_ms=float(r.get("window_ms", 500.0)), rig=r.get("rig"),
                    check=r.get("check"), profile=r.get("profile"), root=d.get("root"),
@@ -995,13 +1088,25 @@ class RobotReplay:
     def run(self, *, monitors: Iterable[Any] = (), base_dir: str | None = None
             ) -> RobotReplayRun:
         """Replay from scratch in this process (``monitors`` watch the window, e.g. a trace)."""
-        res = run_scratch(self.spec(base_dir), ("replay", self.log), monitors)
+        job = ("replay", self.log) if self.index_log is None else ("replay_index", self.index_log)
+        res = run_scratch(self.spec(base_dir), job, monitors)
         f = res.failure
         exp = self.expected
         reproduced = (same_failure(exp, f) if exp is not None else f is None) and \
             res.divergence is None
         return RobotReplayRun(res, f, reproduced, res.event_hash == self.event_hash,
                               res.divergence)
+
+    def upgraded(self, *, base_dir: str | None = None) -> RobotReplay:
+        """This replay in the current version (answers by point), by replaying it once.
+
+        ValueError unless the run reproduces the saved failure with the saved event hash."""
+        if self.index_log is None:
+            return self
+        r = self.run(base_dir=base_dir)
+        if not r.ok:
+            raise ValueError(f"cannot upgrade a replay that does not reproduce: {r}")
+        return replace(self, log=list(r.result.log), index_log=None)
 
 
 @dataclass

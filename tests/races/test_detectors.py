@@ -32,7 +32,7 @@ from emu.freertos import (
 )
 from emu.kernel import Kernel, current_kernel
 from emu.shared import Shared, SharedStruct, shared_field
-from emu.strategies import PCT, Perturb, Random, Replay, delay_ladder, pct_bound
+from emu.strategies import PCT, Perturb, Plan, Random, Replay, delay_ladder, pct_bound
 from tests.races.zoo import lost_update
 from tests.races.zoo._util import spawn
 
@@ -292,6 +292,18 @@ def test_replay_strategy_follows_a_log_and_notes_divergence() -> None:
     assert k2.event_hash() == k.event_hash()
     bad = Replay([(0, "order", 1)])
     assert bad.choose("delay", 1001, None, 0) == 0 and bad.diverged
+
+
+def test_a_plan_replays_any_strategy_by_point() -> None:
+    rec = Plan((), under=Random(3))
+    k = Kernel(strategy=rec)
+    k.run(lost_update.buggy, until_ms=16)
+    assert len(rec.log) == len(k.choice_log) > 0
+    again = Plan(rec.log, strict=True)
+    k2 = Kernel(strategy=again)
+    k2.run(lost_update.buggy, until_ms=16)
+    again.verify()
+    assert k2.event_hash() == k.event_hash() and again.log == rec.log
 
 
 def test_pct_draws_depth_minus_one_change_points() -> None:

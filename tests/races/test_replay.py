@@ -13,7 +13,7 @@ from hypothesis import given
 
 from emu.explore import REPLAY_VERSION, Replay, explore
 from emu.freertos import vTaskDelete
-from emu.testing import ScheduleFailure, race_settings, run_schedule, schedules
+from emu.testing import Schedule, ScheduleFailure, fails, race_settings, run_schedule, schedules
 from tests.races.zoo import ZOO, Bug, Way
 from tests.races.zoo import lost_update as lu
 
@@ -88,7 +88,10 @@ def test_hypothesis_failure_report_names_finding_and_replay_file(tmp_path: objec
         prop()
     err = info.value
     assert err.finding.kind == "check"
-    assert len(err.schedule) == 1
+    assert 1 <= len(err.schedule) <= 2 and err.schedule.seed is None
+    for i in range(len(err.schedule)):  # 1-minimal
+        fewer = Schedule(err.schedule.plan[:i] + err.schedule.plan[i + 1:])
+        assert not fails(lu.buggy, fewer, until_ms=lu.UNTIL_MS, check=lu.check, detectors=None)
     assert err.replay_path and os.path.exists(err.replay_path)
     assert "bugbot-emu replay" in str(err) and "an increment was lost" in str(err)
     assert Replay.load(err.replay_path).run().reproduced

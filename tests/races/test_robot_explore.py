@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given
 
+from emu.choice import Point
 from emu.detectors import Accept
 from emu.explore import explore
 from emu.snapshot import fork_available
@@ -58,21 +59,30 @@ def test_forked_windows_match_runs_from_scratch():
     scratch = _hashes("scratch", JOBS)
     assert forked == scratch
     assert len({h for h, _ in forked}) >= 3  # the schedules differ (a PCT run may be nominal)
-    assert forked[3][1] and all(i >= 0 for i, _k, _a in forked[3][1])
+    assert forked[3][1] and all(isinstance(p, Point) and a > 0 for p, a in forked[3][1])
 
 
 @needs_fork
-def test_indices_are_rebased_to_the_window():
+def test_indices_are_rebased_to_the_window_and_points_count_from_boot():
     (h0, log0), (h1, log1) = _hashes("fork", [("plan", ()), ("plan", [(0, 1), (1, 400)])])
-    assert log0 == []
-    # plan index 0 is the window's first choice: its absolute index is the boot's choice count
+    assert log0 == [] and h1 != h0
+    # plan index 1 is the window's second choice; the log names it by its point, counted
+    # from boot, and a plan of that point is the same schedule, forked or from scratch
     spec = WindowSpec(SHORT, None)
     r = make_runner(spec, 1, "fork")
     try:
         res = r.run(("plan", [(1, 400)]))
+        (p, a), = res.log
+        again = r.run(("plan", [(p, a)]))
     finally:
         r.close()
-    assert res.log and res.log[0][0] == res.base + 1 and res.base > 1000
+    assert res.base > 1000 and isinstance(p, Point) and a == 400
+    assert again.event_hash == res.event_hash and again.log == res.log
+    scratch = _hashes("scratch", [("plan", [(p, a)])])
+    assert scratch == [(res.event_hash, res.log)]
+    nom = SHORT.nominal_points()
+    assert p in nom.points and len(nom.points) == SHORT.choice_points() > 100
+    assert set(nom.focus) <= set(nom.points) and nom.focus
 
 
 def test_the_fallback_gives_the_same_results(monkeypatch):
@@ -114,6 +124,28 @@ def test_random_strategy_replays_from_scratch_in_process(tmp_path):
     rep = RobotReplay.of(spec, one, None, "random", 1)
     again = RobotReplay.from_json(json.loads(json.dumps(rep.to_json()))).run()
     assert again.reproduced and again.same_hash and one.event_hash == res.hashes[1]
+
+
+def test_a_version_1_robot_replay_replays_by_index_and_upgrades(tmp_path):
+    """Old robot files (absolute global indices) replay the recorded run and upgrade to points."""
+    from robot.robot_explore import Booted
+    spec = WindowSpec(SHORT, None, strategy="pct")
+    b = Booted(spec)
+    try:
+        res = b.window(("run", 1, PARAMS), private_fs=False)
+        index_log = [tuple(e) for e in b.robot.kernel.choice_log]
+    finally:
+        b.close()
+    assert res.log and len(index_log) == len(res.log)
+    new = RobotReplay.of(spec, res, None, "pct", 1)
+    old = dict(new.to_json(), version=1, log=[list(e) for e in index_log])
+    path = tmp_path / "v1.json"
+    path.write_text(json.dumps(old))
+    rep = load_replay(path)
+    assert rep.index_log == index_log and rep.log == []
+    assert rep.run().ok
+    up = rep.upgraded()
+    assert up.log == res.log and up.to_json()["version"] == 2 and up.run().ok
 
 
 # ---------------------------------------------------------------------- accept rules

@@ -62,7 +62,8 @@ def test_bug_found_by_hypothesis_and_shrunk(bug: Bug, tmp_path: object) -> None:
     with pytest.raises(ScheduleFailure) as exc:
         run_schedule(m.buggy, drawn, replay_dir=str(tmp_path), name=bug.name, **kw)
     sched = exc.value.schedule  # what the user is shown and what the replay file holds
-    assert 1 <= len(sched) <= len(drawn)
+    assert 1 <= len(sched) and sched.seed is None  # a plan of points, whatever was drawn
+    assert len(sched) <= max(len(drawn), 2) or drawn.seed is not None
     assert fails(m.buggy, sched, **kw), f"reported schedule {sched} does not fail"
     for i in range(len(sched)):
         fewer = replace(sched, plan=sched.plan[:i] + sched.plan[i + 1:])
@@ -88,7 +89,7 @@ def test_correct_twin_survives_1000_schedules(bug: Bug) -> None:
 @pytest.mark.parametrize("bug", [pytest.param(b, id=b.name) for b in ZOO])
 def test_correct_twin_survives_every_strategy(bug: Bug) -> None:
     m = bug.module
-    for strategy, depth in (("random", 2), ("pct", 3), ("focus", 2), ("focus", 3)):
+    for strategy, depth in (("random", 2), ("pct", 2), ("pct", 3), ("focus", 2), ("focus", 3)):
         res = explore(m.fixed, runs=3000, strategy=strategy, depth=depth, until_ms=m.UNTIL_MS,
                       check=getattr(m, "check", None), accept=TWIN_ACCEPT.get(bug.name, ()))
         assert not res.failed, f"{strategy}/{depth}: {res}"
