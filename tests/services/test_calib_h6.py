@@ -3,7 +3,7 @@ phase read; the resumed tick acts on the stale phase, so the robot drives on aft
 
 The rig is the firmware's: loopTask (core 1, priority 1) ticks every 2 ms while the simulated
 robot moves and sees its tag; async_tcp (core 1, priority 10) wakes every 1 ms, and 2 us after
-the tick boundary (inside the tick's 4 us of CPU time, after its phase read) cancels the
+the tick boundary (half-way into the tick's CPU time, after its phase read) cancels the
 calibration once it is in its forward move. Fix h6 serialises trigger, cancel and tick.
 """
 
@@ -17,10 +17,11 @@ from emu import Kernel
 from emu.freertos import vTaskDelay, vTaskDelete, xTaskCreatePinnedToCore
 from emu.kernel import current_kernel
 from services.calib_service import FWD_MOVE, IDLE, CalibService
+from services.costs import COSTS
 from services.fixes import FAITHFUL, FirmwareFixes
 from tests.services.test_calib_service import WS, Sim
 
-PREEMPT_NS = 2_000  # into the tick's cost("calib.tick") of 4 us
+PREEMPT_NS = round(COSTS["calib.tick"].us * 500)  # half-way into the tick's CPU time
 
 
 def _race(fixes: FirmwareFixes) -> dict[str, Any]:
