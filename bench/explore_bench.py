@@ -25,6 +25,7 @@ against from scratch, 100 and 500 ms windows, detectors off and on, ``-j 1`` and
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import statistics
 import sys
@@ -108,6 +109,8 @@ def zoo_figures(seeds: int, budget_factor: int, speed_runs: int) -> None:
                 rates = []
                 for dets in (None, default_detectors(stop="never")):
                     spec = RunSpec(m.fixed, m.UNTIL_MS, detectors=dets)
+                    gc.collect()  # the previous explorations' garbage is not this figure's
+                    rate(spec, "pct", 10, max(1, k0.n_choices))  # warm-up
                     rates.append(rate(spec, "pct", speed_runs, max(1, k0.n_choices))[0])
                 speed = f"{rates[0]:7.0f} {rates[1]:7.0f}"
             print(f"  {bug.name if label == 'detect' else '':18s} {label:8s} {way.kind:18s} "
