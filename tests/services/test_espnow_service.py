@@ -287,3 +287,14 @@ def test_blink_with_and_without_fix_h16(tmp_path: Path, fix: bool) -> None:
     else:
         assert stop >= 2410  # after the 720 ms of sleeps (H16)
         assert len(probe_ack) == 1 and probe_ack[0] >= 2410
+
+
+def test_read_distance_is_the_nearest_strip_zone_in_cm(tmp_path: Path) -> None:
+    """READ 0x01: the smallest non-zero value of LidarService's 4-zone strip, in cm (the robot
+    faces the +x wall about 365 mm ahead of the sensor)."""
+    plan = [(4400.0, msg("claim")), (4500.0, msg("command", "read", 1))]
+    s = Session(tmp_path, plan, 4600.0)
+    resp = replies(s.robot, A, MsgType.RESPONSE)
+    assert near([t for t, _ in resp], [4500])
+    (cm,) = struct.unpack("<f", resp[0][1].payload[2:6])
+    assert 30.0 < cm < 50.0
