@@ -236,7 +236,8 @@ class LiveServer(HostSink):
                 return
             for piece in tap.feed(data):
                 self.post("data", cid, host_event(piece))
-        ws = _TappedWebSocket(on_chunk, autoping=True, max_msg_size=WS_MAX_MSG)
+        # compress=False: AsyncWebSocket negotiates no extension, so a browser must not deflate
+        ws = _TappedWebSocket(on_chunk, autoping=True, max_msg_size=WS_MAX_MSG, compress=False)
         c = self.ws_clients[cid] = _WsClient(ws)
         await ws.prepare(request)
         self.post("connect", cid)
