@@ -3,16 +3,16 @@
 Pin-based: ``ledcAttach(pin, freq, bits)`` takes the lowest free channel; channels pair up on a
 timer (channel n on timer n // 2, as the core assigns them), so two pins attached at the same
 frequency share it and a frequency change moves both. The channel bookkeeping is RAM of the
-running boot (``kernel.locals``); the peripheral (``kernel.hw["ledc"]``, devices/ledc.py) is
+running boot (``kernel.locals``); the peripheral (``kernel.hw["ledc"]``, emu/ledc.py) is
 reset at the first LEDC call of a boot, as a chip reset resets it. Each call charges the CPU
 time of its register writes (estimates at 240 MHz, `LEDC_COSTS_US`).
 """
 
 from __future__ import annotations
 
-from devices.ledc import LEDC, N_CHANNELS
 from emu.freertos import cpu_us
 from emu.kernel import current_kernel
+from emu.ledc import LEDC, N_CHANNELS
 
 LEDC_COSTS_US: dict[str, float] = {
     "attach": 25.0,  # periph enable, timer config (divider search), channel, GPIO matrix

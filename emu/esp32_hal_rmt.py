@@ -2,7 +2,7 @@
 
 ``rmtWrite(pin, symbols, n, timeout)`` sets the transmission up (CPU time), then the calling
 task waits, blocked, for the symbols' wire time (its core runs other tasks meanwhile) and the
-receiver on the pin gets the stream. The peripheral is ``kernel.hw["rmt"]`` (devices/rmt.py),
+receiver on the pin gets the stream. The peripheral is ``kernel.hw["rmt"]`` (emu/rmt.py),
 reset at the first RMT call of each boot; the channel bookkeeping is the boot's RAM.
 """
 
@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from devices.rmt import RMT, Symbol
 from emu.freertos import cpu_us
 from emu.kernel import current_kernel
+from emu.rmt import RMT, Symbol
 
 RMT_RX_MODE, RMT_TX_MODE = 0, 1
 RMT_MEM_NUM_BLOCKS_1 = 1

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from devices.ledc import LEDC
-from devices.rmt import RMT
 from devices.ws2812 import WS2812
+from emu.ledc import LEDC
 from emu.midi_net import MidiHost, midi_bytes
+from emu.rmt import RMT
 from services.config.robot_config import ROBOT_CONFIG
 from services.drivers.rgb_led_lib import BOARD_LED_ORDER
 

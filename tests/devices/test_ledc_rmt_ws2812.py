@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 
 from devices.led import GpioLed
-from devices.ledc import LEDC, timer_divider
-from devices.rmt import RMT
 from devices.ws2812 import RESET_NS, WS2812
+from emu.ledc import LEDC, timer_divider
+from emu.rmt import RMT
 from tests.devices.helpers import FakeKernel
 
 ONE, ZERO = (1, 8, 0, 4), (1, 4, 0, 8)  # 100 ns ticks

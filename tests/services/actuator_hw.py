@@ -5,11 +5,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from devices.ledc import LEDC
-from devices.rmt import RMT
 from devices.ws2812 import WS2812
 from emu import Kernel
 from emu.freertos import vTaskDelete
+from emu.ledc import LEDC
+from emu.rmt import RMT
 from services.drivers.rgb_led_lib import BOARD_LED_ORDER
 
 
