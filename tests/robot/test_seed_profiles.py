@@ -20,7 +20,8 @@ def test_profiles_table_and_errors():
     seed = PROFILES["seed"]
     assert seed.pose_service and seed.lidar_projector and seed.occupancy_map
     assert profile_of(None).name == DEFAULT_PROFILE
-    with pytest.raises(ValueError, match="unknown firmware profile 'x'; known: seed, shipped, seed-udp"):
+    with pytest.raises(ValueError,
+                       match="unknown firmware profile 'x'; known: seed, shipped, seed-udp"):
         profile_of("x")
 
 
