@@ -107,13 +107,15 @@ class NetEndpoint:
         self.k.event("net_rx", what=kind, client=client, nbytes=nbytes)
 
     def _deliver(self, kind: str, client: int, data: Any) -> None:
-        """AsyncTCP's event post to its queue (from lwIP's callback, or at once)."""
-        from emu.freertos import xQueueSend, xQueueSendFromISR
+        """AsyncTCP's event post to its queue: from lwIP's callback in ``tcpip``, which waits
+        while the queue is full (``_send_async_event``, portMAX_DELAY); without the system
+        tasks, at once from the arrival, dropped when full."""
+        from emu.freertos import portMAX_DELAY, xQueueSend, xQueueSendFromISR
         item = (kind, client, data)
         if self.k.current_task is None:
             ok = xQueueSendFromISR(self._queue, item)
         else:
-            ok = xQueueSend(self._queue, item, 0)
+            ok = xQueueSend(self._queue, item, portMAX_DELAY)
         if not ok:
             self.dropped += 1  # the AsyncTCP event queue (64) is full: lwIP drops it
 
