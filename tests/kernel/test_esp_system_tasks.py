@@ -250,3 +250,25 @@ def test_udp_datagrams_cost_tcpip_and_wifi_without_acks() -> None:
     assert st.tcpip.stats.cpu_ns == 3 * (COSTS["tcpip_rx_segment"].ns(8 + 28)
                                          + COSTS["tcpip_tx_segment"].ns(20 + 28))
     assert len(udp.outbox) == 3
+
+
+def test_a_burst_waits_in_tcpip_instead_of_overflowing_async_tcps_queue() -> None:
+    k = Kernel(seed=0)
+    seen: list = []
+    net = NetEndpoint(k)
+    k.hw["net"] = net
+
+    def handler(kind: str, client: int, data) -> None:
+        current_kernel().cpu_ns(200_000)  # slower than tcpip delivers
+        seen.append(kind)
+
+    def app_main() -> None:
+        net.start_server(handler)
+        while True:
+            vTaskDelay(1000)
+    net.connect(1, at_ms=5)
+    for _ in range(150):
+        net.inject(b"z" * 10, 1, at_ms=10)  # 150 frames at one instant: over the queue's 64
+    k.run(app_main, until_ms=200)
+    assert k.failed is None, k.failed
+    assert seen.count("data") == 150 and net.dropped == 0
