@@ -65,12 +65,13 @@ class Point(NamedTuple):
 class Addresser:
     """Gives each choice point of one run its :class:`Point`, as the kernel makes it."""
 
-    __slots__ = ("_counts", "_labels", "kernel")
+    __slots__ = ("_counts", "_labels", "_pairs", "kernel")
 
     def __init__(self) -> None:
         self.kernel: Any = None
-        self._labels: dict[tuple[int, int], str] = {}
-        self._counts: dict[tuple[str, str], int] = {}
+        self._labels: dict[Any, str] = {}  # task object -> its stable name
+        self._pairs: dict[tuple[Any, Any], str] = {}  # (core 0's, core 1's task) -> "a|b"
+        self._counts: dict[str, dict[str, int]] = {}  # kind -> actor -> choices so far
 
     def begin(self, kernel: Any) -> None:
         """Attach to ``kernel`` (at each boot; counts run on over a reboot)."""
@@ -81,40 +82,53 @@ class Addresser:
         a = Addresser()
         a.kernel = self.kernel
         a._labels = dict(self._labels)
-        a._counts = dict(self._counts)
+        a._pairs = dict(self._pairs)
+        a._counts = {kind: dict(c) for kind, c in self._counts.items()}
         return a
 
     def label(self, task: Any) -> str:
         """The stable name of ``task`` in this run."""
+        lab = self._labels.get(task)
+        if lab is None:
+            lab = self._labels[task] = self._new_label(task)
+        return lab
+
+    def _new_label(self, task: Any) -> str:
         if task is None:
             return "kernel"
         k = self.kernel
         boot = getattr(k, "boot_count", 0) if k is not None else 0
-        key = (boot, task.id)
-        lab = self._labels.get(key)
-        if lab is None:
-            name = task.name
-            nth = sum(1 for t in k.tasks if t.name == name and 0 <= t.id < task.id) \
-                if k is not None and task.id >= 0 else 0
-            lab = name + (f"#{nth + 1}" if nth else "") + (f"@b{boot}" if boot else "")
-            self._labels[key] = lab
-        return lab
+        name = task.name
+        nth = sum(1 for t in k.tasks if t.name == name and 0 <= t.id < task.id) \
+            if k is not None and task.id >= 0 else 0
+        return name + (f"#{nth + 1}" if nth else "") + (f"@b{boot}" if boot else "")
 
-    def point(self, kind: str, task: Any) -> Point:
-        """The address of the choice of ``kind`` being made now (``task`` as the kernel gives)."""
+    def key(self, kind: str, task: Any) -> tuple[str, str, int]:
+        """The address of the choice of ``kind`` being made now, as a plain tuple (equal to
+        its :class:`Point`, and cheaper: this runs at every choice of an addressed run)."""
         k = self.kernel
         if kind == "order" and k is not None:
-            actor = f"{self.label(k.cores[0].current)}|{self.label(k.cores[1].current)}"
+            cores = k.cores
+            pair = (cores[0].current, cores[1].current)
+            actor = self._pairs.get(pair)
+            if actor is None:
+                actor = self._pairs[pair] = f"{self.label(pair[0])}|{self.label(pair[1])}"
         elif kind == "tick_phase":
             actor = "boot"
         else:
             if task is None and k is not None:
                 task = k.actor
-            actor = self.label(task)
-        key = (actor, kind)
-        n = self._counts.get(key, 0)
-        self._counts[key] = n + 1
-        return Point(actor, kind, n)
+            actor = self._labels.get(task) or self.label(task)
+        counts = self._counts.get(kind)
+        if counts is None:
+            counts = self._counts[kind] = {}
+        n = counts.get(actor, 0)
+        counts[actor] = n + 1
+        return (actor, kind, n)
+
+    def point(self, kind: str, task: Any) -> Point:
+        """The :class:`Point` of the choice of ``kind`` being made now."""
+        return Point._make(self.key(kind, task))
 
 
 def point_of(v: Any) -> Point:
@@ -151,6 +165,6 @@ class PointLog(Strategy):
         self.addresser.begin(kernel)
 
     def choose(self, kind: str, n: int, task: Any, index: int) -> int:
-        self.points.append(self.addresser.point(kind, task))
+        self.points.append(Point._make(self.addresser.key(kind, task)))
         self.indices.append(index)
         return 0

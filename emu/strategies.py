@@ -215,21 +215,23 @@ class Plan(Strategy):
             self.under.begin(kernel)
 
     def choose(self, kind: str, n: int, task: Any, index: int) -> int:
-        p = self.addresser.point(kind, task)
-        a = self.plan.get(p)
+        p = self.addresser.key(kind, task)  # a plain tuple: equal to its Point, and cheaper
+        a = self.plan.get(p)  # type: ignore[call-overload]
         if a is None:
             a = self.under.choose(kind, n, task, index) if self.under is not None else 0
-        else:
-            if a >= n:
-                if self.strict:
-                    if self.diverged is None:
-                        self.diverged = (f"choice {p}: the plan says {a}, the run offers "
-                                         f"{n} options")
-                    return 0
-                a = n - 1
-            self.hits.append((p, a))
-        if a:
-            self.log.append((p, a))
+            if a:
+                self.log.append((Point._make(p), a))
+            return a
+        if a >= n:
+            if self.strict:
+                if self.diverged is None:
+                    self.diverged = (f"choice {Point._make(p)}: the plan says {a}, the run "
+                                     f"offers {n} options")
+                return 0
+            a = n - 1
+        pt = Point._make(p)
+        self.hits.append((pt, a))
+        self.log.append((pt, a))
         return a
 
     def verify(self) -> None:

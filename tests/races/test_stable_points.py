@@ -30,16 +30,20 @@ LOG = Point("log", "delay", 0)
 def _addresses(plan: list[tuple[Point, int]]) -> list[tuple[int, Point]]:
     """(global index, point) of every choice of ``rw.buggy`` under ``plan``."""
     out: list[tuple[int, Point]] = []
+    at = [0]
+
+    class SpyAddresser(Addresser):
+        def key(self, kind: str, task: object) -> tuple[str, str, int]:
+            got = super().key(kind, task)
+            out.append((at[0], Point._make(got)))
+            return got
 
     class Spy(Plan):
         def choose(self, kind: str, n: int, task: object, index: int) -> int:
-            before = dict(self.addresser._counts)
-            a = super().choose(kind, n, task, index)
-            (key,) = [k for k, v in self.addresser._counts.items() if before.get(k, 0) != v]
-            out.append((index, Point(key[0], key[1], self.addresser._counts[key] - 1)))
-            return a
+            at[0] = index
+            return super().choose(kind, n, task, index)
 
-    Kernel(strategy=Spy(plan)).run(rw.buggy, until_ms=rw.UNTIL_MS)
+    Kernel(strategy=Spy(plan, addresser=SpyAddresser())).run(rw.buggy, until_ms=rw.UNTIL_MS)
     return out
 
 
