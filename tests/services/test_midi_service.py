@@ -140,3 +140,25 @@ def test_led_and_servo_controllers() -> None:
     assert state["servo1_deg"] == 180 and state["servo2_deg"] == 0
     assert ledc.high_us(9) == pytest.approx(128 * 20000 / 1024)
     assert 10 <= led_ms <= 12
+
+
+def test_h17_the_chimes_closing_buzzer_off_ends_a_held_midi_note() -> None:
+    """firmware-locking.md H17: a cue played while a MIDI note is held takes the buzzer over
+    and its closing buzzer-off silences the note, which MIDI still counts as sounding."""
+    from services.droid_chime import CHIME_CONNECTED, DroidChime
+
+    def go() -> Any:
+        m, _mo, a = _setup()
+        chime = DroidChime()
+        assert chime.begin(a)
+        h = midi_host()
+        h.inject(midi_bytes("note_on", 1, 69, 100), at_ms=10)
+        ledc = current_kernel().hw["ledc"]
+        _loop(m, 40)
+        before = ledc.output(7)
+        chime.play(CHIME_CONNECTED)  # 298 ms
+        _loop(m, 400)
+        return before, ledc.output(7), m.note
+    (before, after, note), *_ = run_with_actuators(go)
+    assert round(before[0]) == 440 and before[1] == 511
+    assert after[1] == 0 and note == 69  # silent, though the note is still held
