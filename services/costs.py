@@ -100,6 +100,22 @@ COSTS: dict[str, Cost] = {
                               "files (~1 ms flash read per file, estimate)"),
     "flash.write_file": Cost(12000.0, 2000, "writing one config file (one 4 KiB block erase + "
                              "program on SPI NOR flash, typical 10-15 ms)"),
+    # EspNowService (protocol-ws.md section 6)
+    "espnow.rx_copy": Cost(3.0, 0, "receive callback: length check, memcpy of <= 250 bytes into "
+                           "the ring slot, head index store (Wi-Fi core)"),
+    "espnow.frame": Cost(12.0, 2, "one frame in loopTask: slot copy, header/device/key checks, "
+                         "the type switch and the command's setter"),
+    "espnow.send": Cost(20.0, 3, "one esp_now_send: frame build and the driver's queueing"),
+    "espnow.tick": Cost(2.0, 0, "tick with nothing to do: ring indices, three timer checks"),
+    "espnow.radio_up": Cost(2000.0, 200, "WiFi.mode(STA), power save off, channel set, "
+                            "esp_now_init and the broadcast peer (driver start, estimate)"),
+    # BlobService / ContourService (svc-vision.md sections 6.1, 6.2): per processed frame
+    "blob.frame": Cost(4500.0, 500, "one 160x120 frame: the 256-bin histogram and Otsu's 256 "
+                       "splits, the threshold pass, union-find labelling with path compression "
+                       "(left and upper neighbours) and the statistics pass (~1.1 M cycles)"),
+    "contour.frame": Cost(3500.0, 300, "one 160x120 frame: the 3x3 Sobel on 18,644 interior "
+                          "pixels (12 loads, 10 adds, 2 abs, a compare and a store each) and "
+                          "the border clear (~0.85 M cycles)"),
 }
 """Every annotated path: name -> cost."""
 

@@ -30,10 +30,9 @@ import cv2
 import numpy as np
 
 from emu.arduino import Serial
-from emu.freertos import cpu_us
 from emu.kernel import current_kernel
 from emu.shared import Shared
-from services.costs import Cost
+from services.costs import cost
 
 WIDTH, HEIGHT = 160, 120
 MAX_ROOTS = 64
@@ -43,16 +42,6 @@ OTSU_START = 128
 EDGE_MAG = 40
 BLOB_BUFFERS = 19200 + 3 * 19200 * 4  # the binary image and three int arrays (bytes)
 CONTOUR_BUFFERS = 2 * 19200  # the edge map and a work copy (bytes)
-
-CV_COSTS: dict[str, Cost] = {
-    "blob.frame": Cost(4500.0, 500, "one 160x120 frame: the 256-bin histogram and Otsu's 256 "
-                       "splits, the threshold pass, union-find labelling with path compression "
-                       "(left and upper neighbours) and the statistics pass (~1.1 M cycles)"),
-    "contour.frame": Cost(3500.0, 300, "one 160x120 frame: the 3x3 Sobel on 18,644 interior "
-                          "pixels (12 loads, 10 adds, 2 abs, a compare and a store each) and "
-                          "the border clear (~0.85 M cycles)"),
-}
-"""CPU time per processed frame, estimates at 240 MHz (the services.costs convention)."""
 
 
 @dataclass(frozen=True)
@@ -187,8 +176,7 @@ class _BufferedConsumer:
         """The frame as an array after the CPU time, or None (no buffers, or freed: H1)."""
         if self.buffers_.get() is None:
             return None
-        c = CV_COSTS[self.COST]
-        cpu_us(c.us, c.jitter_us)
+        cost(self.COST)
         if self.buffers_.get() is None:  # freed by onDeactivate while this frame ran (H1)
             self.use_after_free += 1
             current_kernel().report(

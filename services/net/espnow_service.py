@@ -39,10 +39,9 @@ from emu.espnow_air import (
     esp_now_send,
     esp_wifi_get_mac,
 )
-from emu.freertos import cpu_us
 from emu.kernel import current_kernel
 from services.config.app_config import consumer_espnow_channel, consumer_hex_id
-from services.costs import Cost
+from services.costs import cost
 from services.fixes import FAITHFUL, FirmwareFixes
 from services.net.espnow_protocol import (
     AUTH_TYPES,
@@ -79,23 +78,6 @@ MOTION_SUBS = frozenset({CommandSub.DRIVE, CommandSub.DRIVE_VEC, CommandSub.STOP
 ACTUATOR_SUBS = frozenset({CommandSub.LED, CommandSub.SERVO, CommandSub.BUZZER})
 SCRIPT_SUBS = frozenset({CommandSub.SCRIPT_BEGIN, CommandSub.SCRIPT_CHUNK,
                          CommandSub.SCRIPT_RUN, CommandSub.SCRIPT_STOP})
-
-COSTS: dict[str, Cost] = {
-    "espnow.rx_copy": Cost(3.0, 0, "receive callback: length check, memcpy of <= 250 bytes into "
-                           "the ring slot, head index store (Wi-Fi core)"),
-    "espnow.frame": Cost(12.0, 2, "one frame in loopTask: slot copy, header/device/key checks, "
-                         "the type switch and the command's setter"),
-    "espnow.send": Cost(20.0, 3, "one esp_now_send: frame build and the driver's queueing"),
-    "espnow.tick": Cost(2.0, 0, "tick with nothing to do: ring indices, three timer checks"),
-    "espnow.radio_up": Cost(2000.0, 200, "WiFi.mode(STA), power save off, channel set, "
-                            "esp_now_init and the broadcast peer (driver start, estimate)"),
-}
-"""CPU cost of each EspNowService path (estimates at 240 MHz)."""
-
-
-def _cost(name: str) -> None:
-    c = COSTS[name]
-    cpu_us(c.us, c.jitter_us)
 
 
 def _mac_colon(mac: bytes) -> str:
@@ -150,7 +132,7 @@ class EspNowService:
         self.device_id_ = consumer_hex_id(device_id)
         self.pairing_key_ = consumer_hex_id(pairing_key)
         self.channel_ = consumer_espnow_channel(channel)
-        _cost("espnow.radio_up")
+        cost("espnow.radio_up")
         if esp_now_init(self.channel_) != ESP_OK:
             Serial.println("[ESPNOW] esp_now_init FAILED")
             return False
@@ -167,7 +149,7 @@ class EspNowService:
     # ---- receive callback (Wi-Fi core) ----------------------------------------------------
     def _on_recv(self, src: bytes, data: bytes) -> None:
         """Copy into the ring and publish the head; a full ring (or a bad length) drops it."""
-        _cost("espnow.rx_copy")
+        cost("espnow.rx_copy")
         if not data or len(data) > MAX_FRAME:
             return
         nxt = (self.head_ + 1) % MAILBOX_SLOTS
@@ -182,7 +164,7 @@ class EspNowService:
         """Drain the ring, then the deadman, the lease and the beacon (EspNowService.cpp:131)."""
         if not self.started_:
             return
-        _cost("espnow.tick")
+        cost("espnow.tick")
         while self.tail_ != self.head_:
             slot = self.ring_[self.tail_]
             self.ring_[self.tail_] = None
@@ -212,7 +194,7 @@ class EspNowService:
         return battery_percent(self.power.battery_volts()) if self.power is not None else 0
 
     def _send(self, mac: bytes, ftype: int, payload: bytes = b"") -> None:
-        _cost("espnow.send")
+        cost("espnow.send")
         if mac != BROADCAST:
             esp_now_add_peer(mac)
         frame = HEADER.pack(MAGIC, VERSION, ftype, self.device_id_) + payload
@@ -236,7 +218,7 @@ class EspNowService:
 
     def _handle(self, src: bytes, data: bytes) -> None:
         """One frame from the ring (EspNowService.cpp:200-300)."""
-        _cost("espnow.frame")
+        cost("espnow.frame")
         self.handled += 1
         if len(data) < HEADER.size or data[0] != MAGIC:
             return

@@ -17,8 +17,8 @@ from hypothesis.extra.numpy import arrays
 from emu import Kernel
 from emu.arduino import millis
 from emu.freertos import vTaskDelay, vTaskDelete, xTaskCreatePinnedToCore
+from services.costs import COSTS
 from services.cv_blob_contour import (
-    CV_COSTS,
     MAX_BLOBS,
     MIN_AREA,
     OTSU_START,
@@ -207,7 +207,7 @@ def test_service_frames_cost_cpu_and_call_back(cls: type) -> None:
         svc.on_frame(FB(bytes(160 * 120)))  # a black frame: called back with nothing
         return svc, dt
     svc, dt = in_kernel(body)
-    c = CV_COSTS[f"{svc.NAME}.frame"]
+    c = COSTS[f"{svc.NAME}.frame"]
     assert svc.frames == 2 and len(got) == 2
     assert c.us / 1000 - 1 <= dt <= (c.us + c.jitter_us) / 1000 + 1
     if cls is BlobService:
