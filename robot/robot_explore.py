@@ -66,7 +66,7 @@ from emu.explore import (
     same_failure,
     write_replay_json,
 )
-from emu.replay_file import ReplayFileError, check_log
+from emu.replay_file import ReplayFileError, check_log, read_replay_json
 from emu.snapshot import DEFAULT_TIMEOUT_S, ChildFailed, ForkPool, fork_available, run_forked
 from emu.strategies import DEFAULT_MAX_DELAY_US, Plan
 from emu.strategies import Replay as ReplayStrategy
@@ -1056,8 +1056,7 @@ class RobotReplay:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> RobotReplay:
-        with open(os.fspath(path)) as f:
-            return cls.from_json(json.load(f))
+        return cls.from_json(read_replay_json(path))
 
     # ---------------------------------------------------------------- running
 
@@ -1126,8 +1125,7 @@ class RobotReplayRun(ReplayVerdict):
 def load_replay(path: str | os.PathLike[str]) -> Any:
     """A replay file as :class:`RobotReplay` (target "robot") or :class:`emu.explore.Replay`."""
     from emu.explore import Replay
-    with open(os.fspath(path)) as f:
-        d = json.load(f)
+    d = read_replay_json(path)  # size, UTF-8 and JSON errors name the file's fault
     if isinstance(d, dict) and d.get("target") == "robot":
         return RobotReplay.from_json(d)
-    return Replay.load(path)
+    return Replay.from_json(d)

@@ -148,3 +148,14 @@ def test_fuzz_fields_give_replay_file_errors_only(good, data):
 @given(st.data())
 def test_fuzz_fields_give_replay_file_errors_only_in_depth(good, data):
     _fuzz_fields(good, data)
+
+
+@pytest.mark.parametrize("data", [b"[" * 100_000 + b"]" * 100_000, b'{"target": "robot"\xff}',
+                                  b'{"target": "robot", '])
+def test_robot_replay_loading_names_the_damage(tmp_path, data):
+    from robot.robot_explore import RobotReplay, load_replay
+    path = tmp_path / "r.json"
+    path.write_bytes(data)
+    for load in (load_replay, RobotReplay.load):
+        with pytest.raises(ReplayFileError):
+            load(path)
