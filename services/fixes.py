@@ -176,6 +176,15 @@ FIXES: dict[str, FixInfo] = {
         "ActuatorService calls MotionService::signalPowerRestored after it switched the rail "
         "on, as loop's gating does",
         "services/actuator_service.py, services/main.py"),
+    "h19": FixInfo(
+        "H19",
+        "control_rate_hz above 1000 makes motion's wait 1000/N = 0 ms, i.e. 0 ticks "
+        "(MotionService.cpp:114, :127): the priority-3 motion task then blocks only inside bus "
+        "waits and starves lidar, net_tx, loopTask and the chime on core 1; nothing validates "
+        "the value",
+        "a wait of 0 ticks becomes 1 tick (motion runs at most at the 1 kHz tick rate and "
+        "yields the core between passes)",
+        "services/motion_service.py"),
     "h7s": FixInfo(
         "H7",
         "camera control (setConsumer/suspend/resume) runs in three tasks with no mutual "
@@ -219,6 +228,7 @@ class FirmwareFixes:
     h14: bool = _opt("h14")
     h16: bool = _opt("h16")
     h21: bool = _opt("h21")
+    h19: bool = _opt("h19")
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

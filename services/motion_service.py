@@ -263,6 +263,8 @@ class MotionService:
         kp = cfg.heading_kp
         kd = cfg.heading_kd
         wait_ticks = pdMS_TO_TICKS(consumer_motion_wait_ms(cfg.control_rate_hz))
+        if self.fixes.h19 and wait_ticks == 0:  # fix h19: never a zero-tick wait (H19)
+            wait_ticks = 1
         hh = HEADING_HOLD
         last_yaw_valid = False
         last_yaw_deg = 0.0
