@@ -22,7 +22,7 @@ from typing import Any
 
 from emu.arduino import Serial, delay
 from emu.espnow_air import esp_wifi_get_mac
-from emu.freertos import esp_restart
+from emu.freertos import esp_restart, vTaskDelete, xTaskCreatePinnedToCore
 from emu.kernel import current_kernel
 from services.config.config_lock import NO_LOCK
 from services.config.config_shell import (
@@ -46,6 +46,10 @@ CONFIG_WRITERS = frozenset({ShellCommandKind.SAVE, ShellCommandKind.RELOAD, Shel
 DIE_TEMP_C = 42.0  # emulation: a fixed die temperature for the `temp` command
 
 
+CAMERA_COMMANDS = frozenset({ShellCommandKind.CAMERA_ON, ShellCommandKind.CAMERA_OFF})
+CAM_CTL_STACK, CAM_CTL_PRIO, CAM_CTL_CORE = 4096, 1, 1  # fix h23's one-shot task (loop's peer)
+
+
 class DiagService:
     """The serial shell of ``fw`` (a services.main.Firmware): `poll` once per loop() pass."""
 
@@ -53,6 +57,19 @@ class DiagService:
         self.fw = fw
         self.reader = SerialLineReader()
         self.lines = 0
+
+    def _camera_command(self, kind: ShellCommandKind) -> None:
+        """camera_on / camera_off: the camera call (init ~120 ms; suspend waits for idle)."""
+        if kind is ShellCommandKind.CAMERA_ON:
+            self.fw.camera.resume()
+        else:
+            self.fw.camera.suspend()
+        Serial.println(shell_text("camera_on" if kind is ShellCommandKind.CAMERA_ON
+                                  else "camera_off"))
+
+    def _camera_job(self, kind: ShellCommandKind) -> None:
+        self._camera_command(kind)
+        vTaskDelete(None)
 
     def poll(self) -> None:
         """Consume all pending Serial bytes; handle each completed line."""
@@ -130,12 +147,12 @@ class DiagService:
         elif c.kind is K.FLASH:
             say(shell_text("flash"))
             esp_restart()  # the ROM download mode is not emulated: a plain restart
-        elif c.kind is K.CAMERA_ON:
-            fw.camera.resume()
-            say(shell_text("camera_on"))
-        elif c.kind is K.CAMERA_OFF:
-            fw.camera.suspend()
-            say(shell_text("camera_off"))
+        elif c.kind in CAMERA_COMMANDS:
+            if fw.fixes.h23:  # fix h23: the camera call blocks a task of its own, not loop
+                xTaskCreatePinnedToCore(self._camera_job, "cam_ctl", CAM_CTL_STACK, c.kind,
+                                        CAM_CTL_PRIO, None, CAM_CTL_CORE)
+            else:
+                self._camera_command(c.kind)
         elif c.kind is K.TEMP:
             say(shell_text("temp", DIE_TEMP_C))
         else:

@@ -185,6 +185,15 @@ FIXES: dict[str, FixInfo] = {
         "a wait of 0 ticks becomes 1 tick (motion runs at most at the 1 kHz tick rate and "
         "yields the core between passes)",
         "services/motion_service.py"),
+    "h23": FixInfo(
+        "H23",
+        "loop's safety timeouts (calibration move ends, the MIDI motion timeout, the ESP-NOW "
+        "deadman) are evaluated only when loop runs, and the serial shell's camera_on / "
+        "camera_off run inside loop (camera init ~120 ms; a suspend waits up to 5 s for the "
+        "camera task to go idle): a calibration move keeps driving for that much longer",
+        "the shell hands camera_on / camera_off to a one-shot task (cam_ctl, priority 1, core "
+        "1, loopTask's peer) and returns, so loop keeps ticking while the camera call blocks",
+        "services/diag_service.py"),
     "h7s": FixInfo(
         "H7",
         "camera control (setConsumer/suspend/resume) runs in three tasks with no mutual "
@@ -229,6 +238,7 @@ class FirmwareFixes:
     h16: bool = _opt("h16")
     h21: bool = _opt("h21")
     h19: bool = _opt("h19")
+    h23: bool = _opt("h23")
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
