@@ -34,7 +34,7 @@ lock:
 	$(PY) -m venv .lockvenv
 	.lockvenv/bin/pip install --quiet --upgrade pip setuptools wheel
 	.lockvenv/bin/pip install --quiet '.[test,bench,cluster]'
-	{ head -n 2 $(LOCK); .lockvenv/bin/pip freeze --all --exclude bugbot-emu; } > $(LOCK).new
+	{ head -n 2 $(LOCK); $(PY) tests/lock_stamp.py; .lockvenv/bin/pip freeze --all --exclude bugbot-emu; } > $(LOCK).new
 	mv $(LOCK).new $(LOCK)
 	rm -rf .lockvenv build
 

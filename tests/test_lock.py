@@ -12,6 +12,8 @@ from packaging.markers import default_environment
 from packaging.requirements import Requirement
 from packaging.version import Version
 
+from tests.lock_stamp import PREFIX, stamp
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _PIN = re.compile(r"^([A-Za-z0-9][A-Za-z0-9._-]*)==([^\s;#]+)\s*$")
 
@@ -44,6 +46,22 @@ def _declared() -> list[Requirement]:
         if extra in ("test", "bench", "cluster"):  # what `make test` installs
             reqs += [Requirement(r) for r in group]
     return reqs
+
+
+def test_lock_was_resolved_for_these_requirements() -> None:
+    with open(os.path.join(ROOT, "requirements.lock"), encoding="utf-8") as f:
+        stamps = [line.rstrip("\n") for line in f if line.startswith(PREFIX)]
+    assert stamps == [stamp()], ("pyproject.toml's requirements changed since requirements.lock "
+                                 "was resolved: run make lock")
+
+
+def test_the_stamp_follows_requirements_not_settings(tmp_path) -> None:
+    base = open(os.path.join(ROOT, "pyproject.toml"), encoding="utf-8").read()
+    p = tmp_path / "pyproject.toml"
+    p.write_text(base + "\n[tool.extra]\nx = 1\n")
+    assert stamp(str(p)) == stamp()
+    p.write_text(base.replace('"simpy>=4.1"', '"simpy>=4.2"'))
+    assert stamp(str(p)) != stamp()
 
 
 def test_every_declared_dependency_is_pinned_within_its_range() -> None:
