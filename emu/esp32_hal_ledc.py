@@ -10,6 +10,7 @@ time of its register writes (estimates at 240 MHz, `LEDC_COSTS_US`).
 
 from __future__ import annotations
 
+from emu.board import board_device
 from emu.freertos import cpu_us
 from emu.kernel import current_kernel
 from emu.ledc import LEDC, N_CHANNELS
@@ -26,10 +27,7 @@ LEDC_COSTS_US: dict[str, float] = {
 def ledc_peripheral() -> LEDC:
     """This chip's LEDC, reset at the first LEDC call of each boot."""
     k = current_kernel()
-    dev = k.hw.get("ledc")
-    if dev is None:
-        dev = k.hw["ledc"] = LEDC()
-        dev.attach(k)
+    dev = board_device("ledc", lambda k: LEDC().attach(k))
     if "esp32-hal-ledc" not in k.locals:
         dev.reset()  # the chip reset put every timer and channel back to power-on
         k.locals["esp32-hal-ledc"] = {}

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from emu.board import board_device
 from emu.freertos import cpu_us
 from emu.kernel import current_kernel
 from emu.rmt import RMT, Symbol
@@ -28,10 +29,7 @@ RMT_COSTS_US: dict[str, float] = {
 def rmt_peripheral() -> RMT:
     """This chip's RMT, reset at the first RMT call of each boot."""
     k = current_kernel()
-    dev = k.hw.get("rmt")
-    if dev is None:
-        dev = k.hw["rmt"] = RMT()
-        dev.attach(k)
+    dev = board_device("rmt", lambda k: RMT().attach(k))
     if "esp32-hal-rmt" not in k.locals:
         dev.reset()
         k.locals["esp32-hal-rmt"] = True

@@ -19,7 +19,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from emu.kernel import Kernel, current_kernel
+from emu.board import board_device
+from emu.kernel import Kernel
 
 ESP_OK = 0
 ESP_FAIL = -1
@@ -156,11 +157,7 @@ def _wifi_cost(k: Kernel, unit: str, payload: int) -> None:
 
 def robot_air() -> EspNowAir:
     """The running robot's ESP-NOW air (created on first use)."""
-    k = current_kernel()
-    air = k.hw.get("espnow")
-    if air is None:
-        air = k.hw["espnow"] = EspNowAir(k)
-    return air
+    return board_device("espnow", EspNowAir)
 
 
 def esp_now_init(channel: int) -> int:

@@ -82,9 +82,10 @@ class LEDC:
         self.timers = [LedcTimer() for _ in range(N_TIMERS)]
         self.channels = [LedcChannel() for _ in range(N_CHANNELS)]
 
-    def attach(self, kernel: Any) -> None:
-        """Give the peripheral a clock (the kernel's now_ns) and an event sink."""
+    def attach(self, kernel: Any) -> LEDC:
+        """Give the peripheral a clock (the kernel's now_ns) and an event sink; returns it."""
         self.kernel = kernel
+        return self
 
     def _now(self) -> int:
         return int(getattr(self.kernel, "now_ns", 0))

@@ -66,12 +66,8 @@ class MidiHost:
 
 def midi_host() -> MidiHost:
     """The running robot's MIDI host (``kernel.hw["midi"]``), created on first use."""
-    from emu.kernel import current_kernel
-    k = current_kernel()
-    h = k.hw.get("midi")
-    if h is None:
-        h = k.hw["midi"] = MidiHost(k)
-    return h
+    from emu.board import board_device
+    return board_device("midi", MidiHost)
 
 
 __all__ = ["CONTROL_CHANGE", "MidiHost", "NOTE_OFF", "NOTE_ON", "PITCH_BEND", "midi_bytes",

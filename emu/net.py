@@ -18,9 +18,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from emu.board import board_device
 from emu.esp_system_tasks import KEY as _SYSTASKS
 from emu.esp_system_tasks import EspSystemTasks, ws_segments
-from emu.kernel import Kernel, current_kernel
+from emu.kernel import Kernel
 
 ASYNC_TCP_PRIORITY = 10
 ASYNC_TCP_CORE = 1
@@ -195,8 +196,4 @@ def _size(data: Any) -> int:
 
 def robot_net() -> NetEndpoint:
     """The running robot's network endpoint (created on first use)."""
-    k = current_kernel()
-    net = k.hw.get("net")
-    if net is None:
-        net = k.hw["net"] = NetEndpoint(k)
-    return net
+    return board_device("net", NetEndpoint)

@@ -37,9 +37,10 @@ class RMT:
         self.frames = 0
         self.busy_ns = 0
 
-    def attach(self, kernel: Any) -> None:
-        """Give the peripheral the kernel (its clock and event sink)."""
+    def attach(self, kernel: Any) -> RMT:
+        """Give the peripheral the kernel (its clock and event sink); returns it."""
         self.kernel = kernel
+        return self
 
     def reset(self) -> None:
         """A chip reset: no channel configured (the wiring to the receivers stays)."""

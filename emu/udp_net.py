@@ -15,7 +15,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from emu.kernel import Kernel, current_kernel
+from emu.board import board_device
+from emu.kernel import Kernel
 
 ROBOT_IP = "192.168.4.1"  # the soft-AP address the robot's sockets answer from
 RECVMBOX_SIZE = 6
@@ -125,11 +126,7 @@ def _lwip(k: Kernel, nbytes: int, sent: bool) -> None:
 
 def robot_udp() -> UdpNet:
     """The running robot's UDP network (created on first use)."""
-    k = current_kernel()
-    udp = k.hw.get("udp")
-    if udp is None:
-        udp = k.hw["udp"] = UdpNet(k)
-    return udp
+    return board_device("udp", UdpNet)
 
 
 def udp_bind(port: int) -> UdpSocket | None:

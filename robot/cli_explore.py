@@ -129,15 +129,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
                       program=args.program, progress=bar)
     finally:
         bar.close()
-    print(res)
-    for w in res.warnings[:10]:
-        print(f"warning: {w}")
-    if not res.failed:
-        return 0
-    assert res.replay is not None
-    path = res.replay.save(args.out)
-    print(f"replay: bugbot-emu replay {path}")
-    return 1
+    return _report(res, args.out)
 
 
 def cmd_explore_robot(args: argparse.Namespace) -> int:
@@ -179,15 +171,19 @@ def cmd_explore_robot(args: argparse.Namespace) -> int:
         raise CliError(str(e)) from e
     finally:
         bar.close()
+    return _report(res, args.out)
+
+
+def _report(res: Any, out: str) -> int:
+    """Print an exploration's result and warnings; save a failure's replay. The exit status."""
     print(res)
     for w in res.warnings[:10]:
         print(f"warning: {w}")
     if not res.failed:
         return 0
-    if res.replay is None:
-        return 1
-    path = res.replay.save(args.out)
-    print(f"replay: bugbot-emu replay {path}")
+    if res.replay is not None:
+        path = res.replay.save(out)
+        print(f"replay: bugbot-emu replay {path}")
     return 1
 
 

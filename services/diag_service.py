@@ -58,6 +58,13 @@ class DiagService:
         self.reader = SerialLineReader()
         self.lines = 0
 
+    @staticmethod
+    def _restart_after(line: str) -> None:
+        """Print the shell's ``line``, wait the 50 ms the firmware waits, restart."""
+        Serial.println(shell_text(line))
+        delay(SHELL_RESTART_MS)
+        esp_restart()
+
     def _camera_command(self, kind: ShellCommandKind) -> None:
         """camera_on / camera_off: the camera call (init ~120 ms; suspend waits for idle)."""
         if kind is ShellCommandKind.CAMERA_ON:
@@ -131,17 +138,13 @@ class DiagService:
                 return
             say(provisioning_line(dev, key, esp_wifi_get_mac(), cfg.system.espnow_channel))
             if enable:
-                say(shell_text("espnow_init_ok"))
-                delay(SHELL_RESTART_MS)
-                esp_restart()
+                self._restart_after("espnow_init_ok")
             else:
                 say(shell_text("regenerate_ok"))
         elif c.kind is K.ESPNOW_OFF:
             espnow_off(cfg)
             if self._save():
-                say(shell_text("espnow_off_ok"))
-                delay(SHELL_RESTART_MS)
-                esp_restart()
+                self._restart_after("espnow_off_ok")
             else:
                 say(shell_text("espnow_off_failed"))
         elif c.kind is K.FLASH:
