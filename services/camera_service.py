@@ -17,11 +17,13 @@ inits (not guarded against a running driver, H7). The flags are plain volatile d
 Fix options: h1 (a same-mode switch pauses the task and waits for idle before the swap), h7
 (resume does nothing when the camera already runs), h7s (``OrderedCameraService``: the control
 calls serialised on a mutex, the flags std::atomic so the hand-off is ordered, and the idle flag
-cleared before a pause is requested, so a stale idle from an earlier pause is never taken).
+cleared before a pause is requested, so a stale idle from an earlier pause is never taken), h22
+(``CameraControlTask``: the WebSocket's camera commands run in a queue-fed task, not async_tcp).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,12 +41,17 @@ from emu.esp_camera import (
 )
 from emu.freertos import (
     pdMS_TO_TICKS,
+    pdTRUE,
     portMAX_DELAY,
     vTaskDelay,
     vTaskSuspend,
+    xQueueCreate,
+    xQueueReceive,
+    xQueueSend,
     xSemaphoreCreateMutex,
     xSemaphoreGive,
     xSemaphoreTake,
+    xTaskCreatePinnedToCore,
 )
 from emu.shared import Shared, shared_field
 from services.costs import cost
@@ -70,6 +77,8 @@ COM7_SRST = 0x80
 FRAME_DIMS = {"QQVGA": (160, 120), "QVGA": (320, 240), "VGA": (640, 480), "SVGA": (800, 600)}
 MODE_NAMES = {"GRAYSCALE": "GRAY", "RGB565": "RGB565"}
 DEFAULT_MODE = (PIXFORMAT_GRAYSCALE, FRAMESIZE_QQVGA)
+WS_CTL_NAME, WS_CTL_STACK, WS_CTL_PRIO, WS_CTL_CORE = "ws_cam_ctl", 4096, 1, 1  # fix h22
+WS_CTL_DEPTH = 4  # fix h22: camera commands queued for ws_cam_ctl (a full queue drops one)
 
 
 @dataclass
@@ -82,6 +91,30 @@ class CameraStats:
     dropped_size: int = 0
     no_frame: int = 0
     inits: int = 0
+
+
+class CameraControlTask:
+    """Fix h22: the WebSocket's camera commands run in order in a ``ws_cam_ctl`` task (priority
+    1, core 1, created at the first command) fed by a queue, so async_tcp never waits in
+    suspend/resume/setConsumer (init ~170 ms, idle waits up to 5 s) and later events go on."""
+
+    def __init__(self) -> None:
+        self.q_: Any = None  # written and read by async_tcp only
+
+    def post(self, job: Callable[[], None]) -> bool:
+        """Queue ``job`` (async_tcp); False when the queue is full (the command is dropped)."""
+        if self.q_ is None:
+            self.q_ = xQueueCreate(WS_CTL_DEPTH, 4)
+            xTaskCreatePinnedToCore(self._task, WS_CTL_NAME, WS_CTL_STACK, self.q_, WS_CTL_PRIO,
+                                    None, WS_CTL_CORE)
+        return xQueueSend(self.q_, job, 0) == pdTRUE
+
+    @staticmethod
+    def _task(q: Any) -> None:
+        job: list[Any] = [None]
+        while True:
+            if xQueueReceive(q, job, portMAX_DELAY) == pdTRUE:
+                job[0]()
 
 
 class CameraService:
@@ -105,6 +138,7 @@ class CameraService:
         self.mode = DEFAULT_MODE
         self.exp_w, self.exp_h = FRAME_DIMS["QQVGA"]
         self.task: Any = None
+        self.ws_ctl = CameraControlTask()  # fix h22 only
         self.stats = CameraStats()
 
     # ---- start ----------------------------------------------------------------------------

@@ -8,6 +8,8 @@ the sleep-entry guard (dropping main.cpp's calibration guard, H6) and creates `n
 PSRAM, priority 2, core 1): every 5 ms, in this order, the 30 s STA reconnect check, the pose if
 due (period 1000/telemetry_rate_hz, deadlines advance by one period so a late task bursts), the
 battery text every 10 s, and WebSocket housekeeping. Nothing else is sent (no LiDAR or map).
+A pose whose sendMtx_ take times out (20 ms) is dropped and its seq skipped (H22b); fix h22
+keeps it due, so the next 5 ms pass sends it (same seq, the pose read again).
 
 The radio is emulated: the AP always comes up unless its password has 1-7 characters (the
 driver rejects it); a station joins an SSID listed in ``k.hw["wifi_networks"]`` ({ssid:
@@ -26,7 +28,8 @@ from emu.kernel import current_kernel
 from services.config.app_config import consumer_telemetry_period_ms
 from services.config.robot_config import TELEMETRY
 from services.costs import cost
-from services.net.web_ws import WebWS
+from services.fixes import FAITHFUL, FirmwareFixes
+from services.net.web_ws import SEND_TIMEOUT, WebWS
 from services.net.ws_text import BatteryText
 from services.util.c_printf import serial_printf
 from services.util.task_util import STACK_KB, CreateTaskPSRAM
@@ -61,13 +64,15 @@ class TelemetryStats:
     poses: int = 0
     batteries: int = 0
     reconnects: int = 0
+    pose_retries: int = 0  # fix h22: poses sent again after a sendMtx_ timeout
     pose_ns: list[int] = field(default_factory=list)
 
 
 class WiFiService:
     """Wi-Fi modes, the web server start and the telemetry task."""
 
-    def __init__(self) -> None:
+    def __init__(self, fixes: FirmwareFixes = FAITHFUL) -> None:
+        self.fixes = fixes
         self.sta_enabled = True
         self.ap_enabled = True
         self.sta_ssid = ""
@@ -251,11 +256,19 @@ class WiFiService:
             if _due(now, next_pose):
                 cost("net_tx.pose")
                 p = self.pose.get()
-                ws.send_pose(seq, now, p.x_mm, p.y_mm, p.yaw_rad)
-                seq = (seq + 1) & 0xFFFFFFFF
-                next_pose += self.pose_period_ms
-                st.poses += 1
-                st.pose_ns.append(k.now_ns)
+                if self.fixes.h22:  # fix h22: a pose whose sendMtx_ take timed out stays due
+                    late = ws.send_pose_status(seq, now, p.x_mm, p.y_mm,
+                                               p.yaw_rad) == SEND_TIMEOUT
+                else:
+                    ws.send_pose(seq, now, p.x_mm, p.y_mm, p.yaw_rad)  # H22b: dropped on a timeout
+                    late = False
+                if late:
+                    st.pose_retries += 1  # the next 5 ms pass sends it (same seq, fresh pose)
+                else:
+                    seq = (seq + 1) & 0xFFFFFFFF
+                    next_pose += self.pose_period_ms
+                    st.poses += 1
+                    st.pose_ns.append(k.now_ns)
             if scan is not None and _due(now, next_scan):
                 next_scan += scan_period
                 scan.run_pass(ws, now)

@@ -9,14 +9,17 @@ running config is replaced (a whole-struct assignment under no lock, H14; fix ``
 services/config/config_lock.py's mutex, with the serial shell), 200 JSON, and the
 ``cfg_reboot`` task (no affinity, priority 1, 2048 bytes, internal RAM; firmware-tasks.md
 section 1 row 9) restarts the chip 1200 ms later, so the reply goes out first. Each handler's
-CPU cost is charged in async_tcp (the page is a ~16 KB string, H22a); the page's HTML is the
-emulator's own (robot/http_routes.py), the firmware's is not in the spec.
+CPU cost is charged in async_tcp (the page is a ~16 KB string, H22a): at priority 10 on core 1
+it preempts odom, motion and a lidar task that holds g_i2cMutex. Fix ``h22``: each handler's work
+(page, JSON, the POST's edit and save) runs in a one-shot ``portal_job`` task (priority 1, core 1)
+while async_tcp waits, blocked, for it and then answers. The page's HTML is the emulator's own
+(robot/http_routes.py), the firmware's is not in the spec.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from services.config.app_config import ARENA, MOTION, SYSTEM, WIFI, AppConfig, KeySpec, ValueType
@@ -25,6 +28,7 @@ from services.config.config_lock import NO_LOCK
 from services.config.config_values import TRUE_WORDS, convert, format_value
 from services.config.littlefs import LittleFS
 from services.costs import Cost
+from services.fixes import FAITHFUL
 
 ESPNOW_KEYS = frozenset({"espnow_enabled", "espnow_channel", "device_id", "pairing_key"})
 SYSTEM_PORTAL_KEYS = tuple(k for k in SYSTEM.keys if k.key not in ESPNOW_KEYS)
@@ -121,6 +125,7 @@ def _validate(cfg: AppConfig) -> None:
 SAVE_FAILED_TEXT = "save failed"  # the 500 body's text is not in the spec: an emulator choice
 CFG_REBOOT_STACK = 2048
 CFG_REBOOT_PRIO = 1
+PORTAL_JOB_STACK, PORTAL_JOB_PRIO, PORTAL_JOB_CORE = 8192, 1, 1  # fix h22 (loopTask's peer)
 
 COSTS: dict[str, Cost] = {
     "portal.page": Cost(700.0, 80, "the /config page: a ~16 KB Arduino String built by "
@@ -164,19 +169,55 @@ class ConfigPortalService:
         """The routes are registered (setup's Wi-Fi branch ran step 1)."""
         return self.attached_
 
+    def _run(self, work: Callable[[], Reply]) -> Reply:
+        """The handler's work, in async_tcp; with fix h22 in a one-shot priority-1 task on
+        core 1 while async_tcp waits for it blocked (so it preempts no control task)."""
+        from emu.freertos import (
+            portMAX_DELAY,
+            vSemaphoreDelete,
+            vTaskDelete,
+            xSemaphoreCreateBinary,
+            xSemaphoreGive,
+            xSemaphoreTake,
+            xTaskCreatePinnedToCore,
+        )
+        if not getattr(self.fw, "fixes", FAITHFUL).h22:
+            return work()
+        done = xSemaphoreCreateBinary()
+        out: list[Reply] = []
+
+        def job(_arg: Any) -> None:
+            out.append(work())
+            xSemaphoreGive(done)
+            vTaskDelete(None)
+        xTaskCreatePinnedToCore(job, "portal_job", PORTAL_JOB_STACK, None, PORTAL_JOB_PRIO,
+                                None, PORTAL_JOB_CORE)
+        xSemaphoreTake(done, portMAX_DELAY)
+        vSemaphoreDelete(done)
+        return out[0]
+
     def handle_page(self, html: str) -> Reply:
         """GET /config (and /config/...): the settings form."""
-        _cost("portal.page")
-        return 200, "text/html", html
+        return self._run(lambda: self._page(html))
 
     def handle_get(self) -> Reply:
         """GET /api/config: the running config as JSON, passwords in clear, FS figures."""
+        return self._run(self._get)
+
+    def handle_post(self, params: Mapping[str, str]) -> Reply:
+        """POST /api/config: validate, save all four files, reply, reboot 1.2 s later."""
+        return self._run(lambda: self._post(params))
+
+    def _page(self, html: str) -> Reply:
+        _cost("portal.page")
+        return 200, "text/html", html
+
+    def _get(self) -> Reply:
         _cost("portal.get")
         fw = self.fw
         return 200, "application/json", config_json_for_fs(fw.runtime_cfg, fw.fs)
 
-    def handle_post(self, params: Mapping[str, str]) -> Reply:
-        """POST /api/config: validate, save all four files, reply, reboot 1.2 s later."""
+    def _post(self, params: Mapping[str, str]) -> Reply:
         from emu.freertos import xTaskCreate
         _cost("portal.post")
         fw = self.fw

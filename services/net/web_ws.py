@@ -13,10 +13,12 @@ with the piece's own length: a live host posts a frame split across TCP segments
 (only 11-byte 0x4242 control and 18-byte 0x5658/0x7678 vectors act, the seed's 0x5643 too); a
 text frame with a motion-vector key goes to the same vector callback as a binary vector, any
 other text frame is dispatched as a decoded TextCommand. Binary sends take ``sendMtx_`` with a
-20 ms timeout and drop the packet on a timeout; text sends take no lock; every send returns at
-once with no client. The callbacks (std::function) and the client list are plain shared data
-in the firmware (H15, H8), instrumented; the counter and last-disconnect time are volatile
-words (relaxed atomics). Fixes h8 and h15 lock the list and the callbacks.
+20 ms timeout and drop the packet on a timeout (H22b: ``cam`` preempted on core 0 while it
+holds the mutex makes net_tx drop a pose; ``send_pose_status`` tells that timeout apart for fix
+h22's retry); text sends take no lock; every send returns at once with no client. The
+callbacks (std::function) and the client list are plain shared data in the firmware (H15, H8),
+instrumented; the counter and last-disconnect time are volatile words (relaxed atomics).
+Fixes h8 and h15 lock the list and the callbacks.
 """
 
 from __future__ import annotations
@@ -67,6 +69,7 @@ DEFAULT_MAX_WS_CLIENTS = 8  # ESPAsyncWebServer on the ESP32: cleanupClients()'s
 # AsyncWebSocketClient statuses and the frame opcodes AwsFrameInfo carries
 WS_DISCONNECTED, WS_CONNECTED, WS_DISCONNECTING = 0, 1, 2
 WS_CONTINUATION, WS_TEXT, WS_BINARY = 0, 1, 2
+SEND_OK, SEND_NO_CLIENT, SEND_TIMEOUT = 0, 1, 2  # how a binary send ended (fix h22 asks)
 
 
 def client_ip(client: int) -> str:
@@ -397,16 +400,21 @@ class WebWS:
         self._unlock_list()
 
     def _send_binary(self, frame: bytes) -> bool:
+        return self._send_binary_status(frame) == SEND_OK
+
+    def _send_binary_status(self, frame: bytes) -> int:
+        """sendBinary's steps: SEND_NO_CLIENT, SEND_TIMEOUT (dropped: sendMtx_ not had in
+        20 ms, WebWS.cpp:165-168) or SEND_OK."""
         if not self._has_clients():
-            return False
+            return SEND_NO_CLIENT
         if xSemaphoreTake(self.send_mtx_, pdMS_TO_TICKS(SEND_LOCK_MS)) != pdTRUE:
             self.stats.dropped_binary += 1
-            return False
+            return SEND_TIMEOUT
         cost("ws.send_binary")
         self._all(frame)
         xSemaphoreGive(self.send_mtx_)
         self.stats.sent_binary += 1
-        return True
+        return SEND_OK
 
     def send_text(self, text: str) -> bool:
         """textAll, no lock (but the client-list lock with fix h8); nothing with no client."""
@@ -420,6 +428,11 @@ class WebWS:
     def send_pose(self, seq: int, t_ms: int, x_mm: float, y_mm: float, yaw_rad: float) -> bool:
         """The 20-byte pose (yaw in degrees, rad2deg of the PoseBus yaw)."""
         return self._send_binary(encode_pose(seq, t_ms, x_mm, y_mm, yaw_rad))
+
+    def send_pose_status(self, seq: int, t_ms: int, x_mm: float, y_mm: float,
+                         yaw_rad: float) -> int:
+        """send_pose telling a sendMtx_ timeout (SEND_TIMEOUT) from no client (fix h22)."""
+        return self._send_binary_status(encode_pose(seq, t_ms, x_mm, y_mm, yaw_rad))
 
     def send_snapshot(self, seq: int, t_ms: int, tag_id: int, jpeg: bytes) -> bool:
         """sendSnapshot: nothing for an empty JPEG; a 20/44/76-byte one unpadded (H24)."""
