@@ -10,9 +10,10 @@ power cycle (H25: a chime on a client's connect after the rail idled off, when t
 runs before loop's gating; fix h25 passes `on_rail_on`, motion's signalPowerRestored). Every
 servo, buzzer and LED call but `buzzer_off` records "last use". Fix h17 runs every operation
 under one recursive actuator mutex (state and hardware updated together; it does not stop the
-chime's closing buzzer-off from ending a MIDI note, which is ordering, not a data race). The
-LED lock (taken by the chime) and the WebSocket LED gate are flags the main loop's USB battery
-pulse reads.
+chime's closing buzzer-off from ending a MIDI note, which is ordering, not a data race). Fix
+h18 marks the use before the rail check and claims the rail through BoardPowerLib.claim_rail, so
+loop's gating cannot switch the rail off during the settle (H18). The LED lock (taken by the
+chime) and the WebSocket LED gate are flags the main loop's USB battery pulse reads.
 """
 
 from __future__ import annotations
@@ -77,7 +78,7 @@ class ActuatorService:
     last_use_ms_ = shared_field(0, name="ActuatorService.lastUseMs_")
 
     def __init__(self, servos: ServoLib | None = None, buzzer: BuzzerLib | None = None,
-                 rgb: RgbLedLib | None = None, h17: bool = False) -> None:
+                 rgb: RgbLedLib | None = None, h17: bool = False, h18: bool = False) -> None:
         self.servos = servos or ServoLib()
         self.buzzer = buzzer or BuzzerLib()
         self.rgb = rgb or RgbLedLib()
@@ -87,6 +88,7 @@ class ActuatorService:
         self.settle_ms = 12
         self.on_rail_on: Callable[[], None] | None = None  # fix h25
         self.h17 = h17
+        self.h18 = h18  # fix h18: mark the use, then BoardPowerLib.claim_rail
         self.lock_: Any = None  # fix h17: the actuator mutex, created by begin()
 
     # ---- start-up -------------------------------------------------------------------------
@@ -117,8 +119,17 @@ class ActuatorService:
     # ---- power ----------------------------------------------------------------------------
     def _ensure_power(self) -> None:
         p = self.power
-        if self.auto_power and p is not None and not p.system_enabled():
-            p.set_system_enabled(True)
+        if self.h18 and self.auto_power and p is not None:
+            # fix h18: note the use first, then claim the rail (check-and-switch in one step
+            # with loop's decide-and-switch), so loop never finds it unwanted while we settle
+            self._mark_use()
+            switched = p.claim_rail()
+        elif self.auto_power and p is not None and not p.system_enabled():
+            p.set_system_enabled(True)  # [H18] the use is marked after the settle: loop sees
+            switched = True  # the rail unwanted meanwhile and may switch it off
+        else:
+            switched = False
+        if switched:
             delay(self.settle_ms)
             if self.on_rail_on is not None:
                 self.on_rail_on()

@@ -6,7 +6,9 @@ g_i2cMutex (~3 s hold), no retry; then vTaskDelayUntil(1000/hz = 33 ms): under a
 get_grid polls data-ready every 1 ms for up to 50 ms and reads the ~1.4 KB result block, all while
 holding the bus (H2). The sensor runs at 15 Hz, so the task falls behind its 33 ms period and
 re-locks almost at once. Grid, strip, ok and generation are instrumented and copied under
-``mux_``. Fix h2: the bus is locked per I2C transaction (a LockingWire) instead.
+``mux_``. Fix h2: the bus is locked per I2C transaction (a LockingWire) instead. Fix h20: the
+sleep branch reports idle (and ranging stopped) only once its stop ran under the bus lock; on a
+lock timeout it tries again on its next pass.
 """
 
 from __future__ import annotations
@@ -162,12 +164,15 @@ class LidarService:
             vTaskDelayUntil(last, period)
 
     def _sleep_branch(self) -> None:
+        stopped = not self.sensor_started_
         if self.sensor_started_:
             if self._lock(LOCK_STOP_MS):
                 self.lib.stop()
                 self._unlock()
-        self._clear_outputs()
-        self.idle_ = True
+                stopped = True
+        if stopped or not self.fixes.h20:  # [H20] stopped and idle even if the stop timed out
+            self._clear_outputs()
+            self.idle_ = True
         vTaskDelay(pdMS_TO_TICKS(SLEEP_POLL_MS))
 
     # ---- accessors (copies under the spinlock) --------------------------------------------

@@ -56,8 +56,8 @@ from services.config.config_lock import ConfigLock
 from services.config.config_portal_service import ConfigPortalService
 from services.config.config_service import ConfigService
 from services.config.littlefs import FsFault, FsFaults, LittleFS
-from services.config.robot_config import LOOP_TIMINGS, ROBOT_CONFIG, SYSTEM
-from services.core.bus_locks import I2C_LOCK, I2C_UNLOCK, create_i2c_mutex
+from services.config.robot_config import LOOP_TIMINGS, PCA9685, ROBOT_CONFIG, SYSTEM
+from services.core.bus_locks import I2C_LOCK, I2C_UNLOCK, create_i2c_mutex, delete_i2c_mutex
 from services.core.pose_bus import PoseBus
 from services.costs import cost
 from services.cv_consumers import make_consumer
@@ -75,7 +75,7 @@ from services.fixes import FAITHFUL, FirmwareFixes
 from services.lidar_projector import LidarProjector
 from services.lidar_service import LidarService
 from services.midi_service import MidiService
-from services.motion_service import MotionService
+from services.motion_service import NONZERO_POWER, MotionService
 from services.net.espnow_service import EspNowService
 from services.net.web_ws import WebWS
 from services.net.ws_codec import (
@@ -109,6 +109,10 @@ WAKE_CAUSE_UNDEFINED = 0  # esp_sleep_wakeup_cause_t: power-on or reset (no deep
 LOOP_DELAY_TICKS = 2
 LOW_BATTERY_MIN_V = 0.5
 GYRO_RECAL_IDLE_MS = 3000
+PCA_SLEEP_LOCK_MS = 300  # main.cpp:206-222 (fix h20's sleep entry)
+PCA_MODE1 = 0x00
+PCA_MODE1_SLEEP = 0x10
+STOP_I2C_LOCK_MS = 200  # main.cpp:107-117
 TAG_SIZE_MM = 37.5  # main.cpp:796 passes 37.5, not arena.cfg's tag_size_mm
 CAMERA_FOV_H_DEG = 66.0
 CAMERA_PORT = 81
@@ -148,13 +152,13 @@ class Firmware:
         self.projector = LidarProjector(self.lidar, self.pose) if profile.lidar_projector \
             else None
         self.occ_map = OccupancyMap() if profile.occupancy_map else None
-        self.power = BoardPowerLib()
+        self.power = BoardPowerLib(h18=fixes.h18)
         self.ws = WebWS(pad_ambiguous=fixes.h24, lock_clients=fixes.h8,
                         lock_callbacks=fixes.h15)
         self.wifi = WiFiService()
         self.wifi_glue = WiFiGlue(WiFiLib(fixes), self.pose, self.projector, self.lidar) \
             if profile.legacy_udp else None
-        self.actuators = ActuatorService(h17=fixes.h17)
+        self.actuators = ActuatorService(h17=fixes.h17, h18=fixes.h18)
         self.chime = DroidChime()
         self.midi = MidiService()
         self.battery_led = BatteryLed()
@@ -179,6 +183,7 @@ class Firmware:
         self.deb_raw: int | None = None
         self.deb_since_ms = 0
         self.minimal_boot = False
+        self.recal_for_cmd_ms: int | None = None  # fix h20: the idle period last recalibrated
         self.setup_done_ms: int | None = None
         self.loop_count = 0
 
@@ -270,15 +275,78 @@ class Firmware:
             self.chime.notify_tag_id(h.id)
 
     def minimal_sleep_boot(self) -> None:
-        """The boot after a sleep request (main.cpp:300-309): it always aborts (H20)."""
+        """The boot after a sleep request (main.cpp:300-337): it always aborts (H20); fix h20
+        debounces for real and goes on to the sleep entry."""
         Serial.println("\n[BugBot] minimal-sleep boot")
         Serial.println("[BugBot] minimal sleep-entry boot")
         pinMode(PINS.sleep_toggle, INPUT_PULLUP)
-        if not self.debounced_sleep(millis()):  # the first call is never stable
+        if self.fixes.h20:
+            stable = self.sleep_level_held()
+        else:
+            stable = self.debounced_sleep(millis())  # the first call is never stable [H20]
+        if not stable:
             Serial.println("[BugBot] sleep toggle not stable LOW on minimal boot, aborting")
             self.minimal_boot = True
             self.power.begin()
             return
+        self.minimal_sleep_entry()
+
+    def sleep_level_held(self) -> bool:
+        """Fix h20: the minimal boot's check: seed the debouncer, then ask it every 5 ms until
+        the SLEEP level has been held for the debounce time (stable) or the pin reads RUN."""
+        self.debounced_sleep(millis())  # seeds the level and its time
+        while self.deb_raw == LOW:
+            delay(SLEEP_SWITCH_SETTLE_MS)
+            if self.debounced_sleep(millis()):
+                return True
+        return False
+
+    def minimal_sleep_entry(self) -> None:
+        """Fix h20 only (unreachable in the firmware): the minimal boot's sleep entry after its
+        switch check (main.cpp:310-337; firmware-tasks.md section 7): I2C, actuators off,
+        BMI270 and PCA9685 to sleep, rail off, I2C released, deep sleep. Floating the pins
+        and arming the GPIO2 wake are not emulated (nothing observes them)."""
+        self.start_i2c()
+        self.actuators.all_off()
+        Serial.println("[BugBot] actuators off")
+        serial_printf("[BugBot] BMI270 sleep %s\n",
+                      "OK" if self.odom.prepare_for_sleep() else "FAILED")
+        self.pca9685_sleep()
+        self.power.set_system_enabled(False)
+        serial_printf("[BugBot] system power enabled=%d\n", int(self.power.system_enabled()))
+        serial_printf("[BugBot] deep sleep wake on GPIO%d HIGH\n", PINS.sleep_toggle)
+        Serial.println("[BugBot] Flip switch back to RUN to wake.")
+        self.stop_i2c()
+        while True:  # deep sleep: nothing runs until a wake reset (not emulated)
+            vTaskDelay(portMAX_DELAY)
+
+    def pca9685_sleep(self) -> None:
+        """main.cpp:201-225 (sleep entry): under a 300 ms lock, MODE1 |= SLEEP (read, write)."""
+        if not I2C_LOCK(PCA_SLEEP_LOCK_MS):
+            Serial.println("[BugBot] PCA9685 sleep lock timeout")
+            return
+        addr = PCA9685.address
+        Wire.beginTransmission(addr)
+        Wire.write(PCA_MODE1)
+        ok = Wire.endTransmission(False) == 0 and Wire.requestFrom(addr, 1) == 1
+        if ok:
+            mode1 = Wire.read()
+            Wire.beginTransmission(addr)
+            Wire.write(PCA_MODE1)
+            Wire.write(mode1 | PCA_MODE1_SLEEP)
+            ok = Wire.endTransmission() == 0
+        I2C_UNLOCK()
+        serial_printf("[BugBot] PCA9685 sleep %s\n", "OK" if ok else "FAILED")
+
+    def stop_i2c(self) -> None:
+        """stopI2C_ (main.cpp:107-117): under a 200 ms lock end the bus, then delete the mutex."""
+        if not I2C_LOCK(STOP_I2C_LOCK_MS):
+            Serial.println("[BugBot] I2C shutdown skipped (lock timeout)")
+            return
+        Wire.end()
+        I2C_UNLOCK()
+        delete_i2c_mutex()
+        Serial.println("[BugBot] I2C shutdown complete")
 
     def start_i2c(self) -> None:
         """Bus recovery clocking, STOP, Wire end/2 ms/begin, 400 kHz, 100 ms, new g_i2cMutex."""
@@ -536,7 +604,9 @@ class Firmware:
                           self.ws.client_count(), p.battery_volts())
         self.check_sleep_switch(now)
         self.low_battery(now)
-        if self.motion.is_idle():  # 9: needs the sleep-quiesced flag: never true here
+        if self.fixes.h20:  # 9, fix h20: keyed on the commands, once per idle period
+            self.idle_recalibration(now)
+        elif self.motion.is_idle():  # 9: needs the sleep-quiesced flag: never true here [H20]
             if now - self.motion.last_non_zero_cmd_ms_ > GYRO_RECAL_IDLE_MS:
                 self.odom.recalibrate_bias()
         self.midi.update()  # 10
@@ -544,16 +614,36 @@ class Firmware:
         vTaskDelay(LOOP_DELAY_TICKS)
 
     def auto_power(self, now: int) -> None:
-        """Rail wanted by motion, actuators or any WebSocket client; switch it accordingly."""
+        """Rail wanted by motion, actuators or any WebSocket client; switch it accordingly.
+
+        [H18] a setter in another task can claim the rail between the reads and the switch-off;
+        fix h18 reads the claim count first and switches off only if no claim came since."""
+        p = self.power
+        seen = p.claims() if self.fixes.h18 else 0
         actuators = self.actuators.wants_peripheral_power(now)
         wanted = self.motion.wants_peripheral_power(now) or actuators \
             or self.ws.client_count() > 0
-        on = self.power.system_enabled()
+        on = p.system_enabled()
         if wanted and not on:
-            self.power.set_system_enabled(True)
+            p.set_system_enabled(True)
             self.motion.signal_power_restored()
         elif not wanted and on:
-            self.power.set_system_enabled(False)
+            if self.fixes.h18:
+                p.release_if_unclaimed(seen)
+            else:
+                p.set_system_enabled(False)
+
+    def idle_recalibration(self, now: int) -> None:
+        """Fix h20: the gyro bias recalibration once the motion is idle (no non-zero command
+        stored and none set for GYRO_RECAL_IDLE_MS), once per idle period, IMU ready."""
+        last = self.motion.last_non_zero_cmd_ms_
+        if last == self.recal_for_cmd_ms or now - last <= GYRO_RECAL_IDLE_MS:
+            return
+        L, T, R = self.motion.get_last_vec_cmd()
+        if abs(L) + abs(T) + abs(R) > NONZERO_POWER or not self.odom.is_ready():
+            return
+        self.recal_for_cmd_ms = last
+        self.odom.recalibrate_bias()  # ~1 s in loopTask while odom integrates (H12)
 
     def update_battery_led(self, now: int) -> None:
         """The USB battery pulse (main.cpp:450-501; services/battery_led.py)."""

@@ -7,7 +7,9 @@ so it runs once per command notification and at least every 20 ms, and writes th
 a 50 ms bus lock (skipping the write on a timeout: H3). The command vector is three volatile
 floats (H5), its last-non-zero time and the re-init flag are volatile too: all instrumented.
 Fix options: h3 (roll back and retry on a lock timeout; keep the re-init flag until done),
-h4 (command deadman at teleop_timeout_ms), h5 (command vector as one struct under a spinlock).
+h4 (command deadman at teleop_timeout_ms), h5 (command vector as one struct under a spinlock),
+h18 (a non-zero command claims the rail: BoardPowerLib.claim_rail), h20 (the sleep branch reports
+idle only once its stop ran under the bus lock).
 """
 
 from __future__ import annotations
@@ -176,8 +178,11 @@ class MotionService:
         if abs(L) + abs(T) + abs(R) > NONZERO_POWER:
             self.last_non_zero_cmd_ms_ = now
             p = self.power
-            if self.auto_power and p is not None and not p.system_enabled():
-                p.set_system_enabled(True)
+            if self.fixes.h18:  # fix h18: claim (check-and-switch in one step with loop's)
+                if self.auto_power and p is not None and p.claim_rail():
+                    self.needs_reinit_ = True
+            elif self.auto_power and p is not None and not p.system_enabled():
+                p.set_system_enabled(True)  # [H18] loop, deciding meanwhile, may switch it off
                 self.needs_reinit_ = True
         if self.task is not None:
             xTaskNotifyGive(self.task)
@@ -284,10 +289,13 @@ class MotionService:
             st.iterations += 1
             st.wake_ns.append(k.now_ns)
             if self.sleep_requested_:
+                stopped = False
                 if I2C_LOCK(LOCK_SLEEP_MS):
                     self.lib.motors_stop_all()
                     I2C_UNLOCK()
-                self.idle_ = True
+                    stopped = True
+                if stopped or not self.fixes.h20:  # [H20] idle even if the stop timed out
+                    self.idle_ = True
                 vTaskDelay(pdMS_TO_TICKS(SLEEP_POLL_MS))
                 continue
             if self.needs_reinit_:

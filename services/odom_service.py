@@ -6,7 +6,7 @@ core 1; 500 ms start delay; BMI270 init retried after 20 x 50 ms; then vTaskDela
 get -> yaw -> update in two critical sections (H13). The driver's state is declared shared
 (an instrumented subclass) because other tasks reach it through correct_yaw_rad and recalibrate_bias
 without a lock (H12). Fix options: h2 (the driver's gap guard widened to 0.5 s), h12 (a driver
-mutex around every driver call), h13 (one-section yaw publish).
+mutex around every driver call and the imuReady_ flag), h13 (one-section yaw publish).
 """
 
 from __future__ import annotations
@@ -173,9 +173,9 @@ class OdomService:
             self.imu.set_invert(True)
             assert self.bus is not None
             self.imu.set_offset_deg(self.bus.get().yaw_rad * 180.0 / math.pi)
+            self.imu_ready_ = True  # (fix h12: published under the driver mutex)
         self._drv_unlock()
         if ok:
-            self.imu_ready_ = True
             self.ready_ns = current_kernel().now_ns
             Serial.println("[Odom] BMI270 init OK")
         return ok
@@ -206,31 +206,28 @@ class OdomService:
     # ---- hooks and accessors (OdomService.h:16-29) ----------------------------------------
     def correct_yaw_rad(self, target: float) -> None:
         """Shift the yaw offset so the next published yaw is ~target (runs in the caller)."""
+        self._drv_lock()  # (fix h12: imuReady_ is read under the driver mutex too)
         if not self.imu_ready_ or self.bus is None:
+            self._drv_unlock()
             return
         d = (target - self.bus.get().yaw_rad) * 180.0 / math.pi
         while d > 180.0:
             d -= 360.0
         while d < -180.0:
             d += 360.0
-        self._drv_lock()
         self.imu.set_offset_deg(self.imu.get_offset_deg() + d)
         self._drv_unlock()
 
     def recalibrate_bias(self) -> bool:
         """200-sample bias recalibration in the caller's task (~1 s, blocking)."""
-        if not self.imu_ready_:
-            return False
         self._drv_lock()
-        ok = self.imu.recalibrate_bias()
+        ok = bool(self.imu_ready_) and self.imu.recalibrate_bias()
         self._drv_unlock()
         return ok
 
     def _read(self, fn: Any, not_ready: float) -> float:
-        if not self.imu_ready_:
-            return not_ready
         self._drv_lock()
-        v = fn()
+        v = fn() if self.imu_ready_ else not_ready
         self._drv_unlock()
         return v
 
@@ -258,13 +255,14 @@ class OdomService:
 
     def is_ready(self) -> bool:
         """The BMI270 init succeeded."""
-        return bool(self.imu_ready_)
+        self._drv_lock()
+        ready = bool(self.imu_ready_)
+        self._drv_unlock()
+        return ready
 
     def prepare_for_sleep(self) -> bool:
         """BMI270 to configuration mode (true if not ready: nothing written)."""
-        if not self.imu_ready_:
-            return True
         self._drv_lock()
-        ok = self.imu.sleep()
+        ok = self.imu.sleep() if self.imu_ready_ else True
         self._drv_unlock()
         return ok
