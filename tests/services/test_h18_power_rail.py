@@ -185,3 +185,26 @@ def test_h18_a_command_at_idle_expiry_and_loops_switch_off(h18: bool) -> None:
         assert 1 < t_on - t_off < 2.1  # ... until loop's next pass
         # the PCA9685 lost its registers with the rail: the drive waits for the re-init
         assert out["first_drive_ms"] is not None and out["first_drive_ms"] > 35
+
+
+@pytest.mark.parametrize("h18", [False, True])
+def test_h18_the_race_detectors_report_the_rail_flag(h18: bool) -> None:
+    """The same no-client boot and tag chirp under the robot's detectors: the rail flag is
+    written by loopTask and chime and read by motion with no lock; with h18 it never is."""
+    from robot.robot_explore import robot_detectors
+    r = build_robot(replace(default_scenario(), timeline=()),
+                    fixes=FirmwareFixes(h2=True, h25=True, h18=h18),
+                    monitors=[robot_detectors(stop="never")])
+    r.net.auto_connect.clear()
+    try:
+        feed_serial(r.kernel, "camera_on\n", at_ms=4600)
+        r.run(until_ms=5000)
+        found = [f for f in r.kernel.findings if "'BoardPowerLib." in f.message]
+    finally:
+        r.close()
+    if h18:
+        assert not found
+    else:
+        pairs = {(f.kind, t) for f in found for t in ("loopTask", "chime", "motion")
+                 if f"'{t}'" in f.message}
+        assert {("race", "chime"), ("race", "motion"), ("race", "loopTask")} <= pairs
