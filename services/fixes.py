@@ -205,6 +205,60 @@ FIXES: dict[str, FixInfo] = {
         "CameraService's control calls take a control mutex; sleepRequested_, idle_ and "
         "inited_ are std::atomic (seq_cst); a call that pauses the task first clears idle_",
         "services/camera_service.py (OrderedCameraService)"),
+    "h18": FixInfo(
+        "H18",
+        "the rail flag and GPIO43 are switched without a lock by loop's auto power gating and "
+        "by the command and actuator setters of other tasks (BoardPowerLib.h:30-38, "
+        "MotionService.cpp:62-65, ActuatorService.cpp:67-73): loop decides \"not wanted\", a "
+        "setter finds the rail on (or switches it on and, an actuator, sleeps the 12 ms settle "
+        "before it marks its use), and loop then switches it off under the fresh command or "
+        "cue; the PCA9685 loses its registers and the drive waits for a re-init (a cue after "
+        "the rail idled off: off for ~10 ms of its settle on every such cue)",
+        "BoardPowerLib switches and reads the rail inside a critical section; a setter claims "
+        "the rail (count the claim, switch on if off, in one section; an actuator marks its "
+        "use first) and loop reads the claim count before deciding and switches off only if "
+        "no claim came since (a power mutex around loop's decision would nest the actuator "
+        "mutex of h17 in the opposite order to the setters'); an actuator's switch-on still "
+        "leaves the PCA9685 asleep without h25 (the faithful off/on flap re-inited it by "
+        "accident)",
+        "services/board_power_lib.py, services/main.py, services/motion_service.py, "
+        "services/actuator_service.py"),
+    "h20": FixInfo(
+        "H20",
+        "the minimal sleep boot's check is the debouncer's first call, never stable, so a "
+        "switch at SLEEP reboots the chip every ~0.3 s for ever with the PCA9685 still "
+        "driving the motors (main.cpp:171-184, :305-309); loop's idle gyro recalibration keys "
+        "on motion's sleep-quiesced flag, so it never runs (main.cpp:1187); the motion and "
+        "lidar sleep branches report idle even when their stop timed out on the bus "
+        "(MotionService.cpp:130-134, LidarService.cpp:44-50)",
+        "the minimal boot seeds the debouncer and asks it every 5 ms until the SLEEP level was "
+        "held 80 ms (RUN: abort as before), then runs its sleep entry (I2C, actuators off, "
+        "BMI270 and PCA9685 sleep, rail off, I2C released, deep sleep); loop recalibrates the "
+        "gyro once per idle period when no non-zero command is stored and none was set for "
+        "3 s (in loopTask while odom runs: H12, use with h12; it blocks loop ~1.1 s with "
+        "h12, seconds without: loopTask's reads lose g_i2cMutex to lidar and odom and time "
+        "out); the sleep branches report idle, and lidar its ranging stopped, only once the "
+        "stop ran under the bus lock",
+        "services/main.py, services/motion_service.py, services/lidar_service.py"),
+    "h22": FixInfo(
+        "H22",
+        "async_tcp (priority 10, core 1) runs the portal's handlers and the WebSocket camera "
+        "commands to the end: a handler that computes (the ~16 KB /config page; 0.7 ms "
+        "modelled, 100 ms injected) keeps odom, motion and a lidar task that holds g_i2cMutex "
+        "off the core (inheritance lifts lidar only to 3), so odom's 60 ms bus wait times out "
+        "and odom and motion pause ~100 ms; a camera on/off waits in async_tcp (init ~170 ms, "
+        "idle waits up to 5 s) and holds back the WebSocket commands behind it; and cam "
+        "(priority 1, core 0), preempted on core 0 while it holds sendMtx_ for a tag send, "
+        "makes net_tx's 20 ms take time out and the pose is dropped silently (WebWS.cpp:"
+        "165-168). Flash-write stalls (H22c) are the chip's: no option",
+        "the portal's handler work (page, JSON, the POST's edit and save) runs in a one-shot "
+        "portal_job task (priority 1, core 1) while async_tcp waits for it blocked, then "
+        "answers; the WebSocket's camera commands are queued to a ws_cam_ctl task (priority "
+        "1, core 1) that runs them in order; net_tx keeps a pose whose sendMtx_ take timed "
+        "out due and sends it on its next 5 ms pass (same seq)",
+        "services/config/config_portal_service.py, services/camera_service.py "
+        "(CameraControlTask), services/main.py (on_ws_text), services/wifi_service.py, "
+        "services/net/web_ws.py (send_pose_status)"),
 }
 """The fix options as data: name -> hazard, problem, change, files."""
 
@@ -239,6 +293,9 @@ class FirmwareFixes:
     h21: bool = _opt("h21")
     h19: bool = _opt("h19")
     h23: bool = _opt("h23")
+    h18: bool = _opt("h18")
+    h20: bool = _opt("h20")
+    h22: bool = _opt("h22")
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

@@ -155,7 +155,7 @@ class Firmware:
         self.power = BoardPowerLib(h18=fixes.h18)
         self.ws = WebWS(pad_ambiguous=fixes.h24, lock_clients=fixes.h8,
                         lock_callbacks=fixes.h15)
-        self.wifi = WiFiService()
+        self.wifi = WiFiService(fixes)
         self.wifi_glue = WiFiGlue(WiFiLib(fixes), self.pose, self.projector, self.lidar) \
             if profile.legacy_udp else None
         self.actuators = ActuatorService(h17=fixes.h17, h18=fixes.h18)
@@ -523,6 +523,15 @@ class Firmware:
                 c = self.cv_inert[name] = make_consumer(name)
             self.camera.set_consumer(c)
 
+    def camera_text(self, cmd: TextCamera) -> None:
+        """{"camera": on/off, "cv": ...} (main.cpp:760-768): resume/suspend, then the consumer."""
+        if cmd.power == "on":
+            self.camera.resume()
+        elif cmd.power == "off":
+            self.camera.suspend()
+        if cmd.consumer is not None:
+            self.select_consumer(cmd.consumer)
+
     def on_ws_text(self, cmd: TextCommand) -> None:
         """The text-command lambda (main.cpp:750-792), in async_tcp (vectors go to on_vector)."""
         if self.sleep_entry_in_progress.get():
@@ -537,12 +546,10 @@ class Firmware:
         if isinstance(cmd, TextCmdIgnored):
             return
         if isinstance(cmd, TextCamera):
-            if cmd.power == "on":
-                self.camera.resume()
-            elif cmd.power == "off":
-                self.camera.suspend()
-            if cmd.consumer is not None:
-                self.select_consumer(cmd.consumer)
+            if self.fixes.h22:  # fix h22: the camera calls wait in ws_cam_ctl, not async_tcp
+                self.camera.ws_ctl.post(lambda: self.camera_text(cmd))
+            else:
+                self.camera_text(cmd)
             return
         if isinstance(cmd, TextSettings):
             m = self.runtime_cfg.motion
