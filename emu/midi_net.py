@@ -57,6 +57,9 @@ class MidiHost:
 
     def arrived(self, now_ns: int) -> list[bytes]:
         """Every message that has arrived by ``now_ns`` and was not taken yet."""
+        i = self._next
+        if i >= len(self._times) or self._times[i] > now_ns:
+            return []  # the poll's common case: nothing new
         j = bisect.bisect_right(self._times, now_ns, lo=self._next)
         out = self._msgs[self._next:j]
         self._next = j

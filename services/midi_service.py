@@ -66,18 +66,20 @@ class AppleMidiSession:
         self.name = ""
         self.port = 0
         self.started = False
+        self.host: Any = None
 
     def begin(self, name: str, port: int) -> bool:
         """Open the session (no sockets are emulated)."""
         self.name, self.port, self.started = name, port, True
+        self.host = midi_host()
         return True
 
     def read(self) -> list[bytes]:
         """Every MIDI message that has arrived since the last read."""
         if not self.started:
             return []
-        from emu.kernel import current_kernel
-        return midi_host().arrived(current_kernel().now_ns)
+        host = self.host
+        return host.arrived(host.kernel.now_ns)
 
 
 class MidiService:
