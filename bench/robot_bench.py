@@ -1,13 +1,14 @@
 """Real-time factor of the whole emulated robot on the default scenario: the camera on and off,
 tracing off/on, profile shipped.
 
-``python -m bench.robot_bench [SECONDS] [RUNS]`` prints emulated seconds per wall second (and per
-CPU second of this process, which a loaded machine disturbs less) for the default scenario (boot
-included): first the seed build with the camera on (the scenario's {"camera":"on"} at 4 s) and
-off, the median of RUNS runs (default 3) each; where the host time of a camera-on run goes, per
-task (the CPU time spent while each task's greenlet runs: its port code and the kernel calls it
-makes; "scheduler" is the kernel's event loop between them); then the monitors (none, the run
-summary's light monitor, the trace recorder) and the shipped profile, best of 2; figures only.
+``python -m bench.robot_bench [SECONDS] [RUNS]`` (default: the scenario's 24 s, 3 runs) prints
+emulated seconds per wall second (and per CPU second of this process, which a loaded machine
+disturbs less) for the default scenario (boot included): first the seed build with the camera
+on (the scenario's {"camera":"on"} at 4 s) and off, the median of RUNS runs each; where the
+host time of a camera-on run goes, per task (the CPU time spent while each task's greenlet
+runs: its port code and the kernel calls it makes; "scheduler" is the kernel's event loop
+between them); then the monitors (none, the run summary's light monitor, the trace recorder)
+and the shipped profile, best of 2; figures only.
 """
 
 from __future__ import annotations
@@ -94,7 +95,7 @@ def task_shares(seconds: float, **build: Any) -> tuple[float, dict[str, float]]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    seconds = float(argv[0]) if argv else 16.0
+    seconds = float(argv[0]) if argv else default_scenario().duration_ms / 1000
     runs = int(argv[1]) if len(argv) > 1 else 3
     if seconds <= 0 or runs < 1:
         print("usage: robot_bench [SECONDS > 0] [RUNS >= 1]", file=sys.stderr)

@@ -237,8 +237,13 @@ KNOWN_FINDINGS: tuple[KnownFinding, ...] = (
                  "servo, buzzer and LED state set from loopTask, async_tcp and chime without a "
                  "lock"),
     KnownFinding("H12", "H12", "h12", (Accept("race", "services/drivers/bmi270_driver.py:*"),
-                                       Accept("lockset", "services/drivers/bmi270_driver.py:*")),
-                 "BMI270 driver state used from several tasks without a lock"),
+                                       Accept("lockset", "services/drivers/bmi270_driver.py:*"),
+                                       Accept("race", "services/odom_service.py:*",
+                                              "'OdomService.imuReady_'"),
+                                       Accept("lockset", "services/odom_service.py:*",
+                                              "'OdomService.imuReady_'")),
+                 "BMI270 driver state, and the imuReady_ flag that gates the caller-task hooks, "
+                 "used from several tasks without a lock"),
     KnownFinding("H13", "H13", "h13", (Accept("atomicity", message="'PoseBus.pose'"),),
                  "PoseBus get -> modify -> update in two critical sections"),
 )

@@ -61,9 +61,11 @@ FIXES: dict[str, FixInfo] = {
     "h12": FixInfo(
         "H12",
         "BMI270 driver state (bias, filter, yaw integral, offset, the sample struct) is used "
-        "by odom and by callers of recalibrate_bias/correct_yaw_rad in other tasks with no lock",
+        "by odom and by callers of recalibrate_bias/correct_yaw_rad in other tasks with no lock; "
+        "so is OdomService's imuReady_ flag, set by odom and read by those callers as the gate",
         "OdomService serialises every driver call (read_yaw_deg, recalibrate_bias, "
-        "correct_yaw_rad, the accessors) with a driver mutex",
+        "correct_yaw_rad, the accessors) with a driver mutex, and sets and reads imuReady_ "
+        "under it",
         "services/odom_service.py"),
     "h13": FixInfo(
         "H13",

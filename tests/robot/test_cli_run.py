@@ -18,19 +18,24 @@ def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
 def test_run_with_no_arguments_runs_the_default_scenario(capsys):
     code, out, err = run_cli(capsys)
     assert code == 0
-    assert "scenario 'default', seed 1, 16000 ms virtual" in out
+    assert "scenario 'default', seed 1, 24000 ms virtual" in out
     assert "x real time" in out.splitlines()[0]
     for section in ("Boot log (highlights):", "Tasks (", "g_i2cMutex:", "Findings:",
                     "Pose at end:"):
         assert section in out
     assert "[BugBot] IP=192.168.4.1  UI: http://192.168.4.1/config" in out  # end of setup()
     assert "[LidarLib] begin ok" in out
-    rows = {line.split()[0]: line.split() for line in out.splitlines()
-            if line.startswith("  ") and len(line.split()) == 11}
+    rows: dict[str, list[list[str]]] = {}
+    for line in out.splitlines():
+        if line.startswith("  ") and len(line.split()) == 11:
+            rows.setdefault(line.split()[0], []).append(line.split())
     assert {"odom", "motion", "lidar", "net_tx", "loopTask", "async_tcp"} <= set(rows)
-    assert int(rows["lidar"][9]) > 0  # the faithful lidar overruns its 33 ms period
-    assert rows["odom"][1].startswith("init+calib@")  # still calibrating at 16 s (H2)
-    assert "IMU: not ready within the run" in out
+    assert int(rows["lidar"][0][9]) > 0  # the faithful lidar overruns its 33 ms period
+    # the IMU calibrates late (H2: lidar's bring-up holds the bus), and the scenario runs past it
+    assert [r[1].split("@")[0] for r in rows["odom"]] == ["init+calib", "periodic"]
+    ready = float(rows["odom"][1][1].split("@")[1].rstrip("s"))
+    assert 15.0 < ready < 20.0
+    assert "IMU: ready at" in out
     assert "lidar" in out.split("longest hold:")[1].splitlines()[1]  # H2: lidar holds longest
     assert "virtual" in err  # the progress bar
 

@@ -231,8 +231,8 @@ def test_the_robot_records_the_same_bytes_inline():
 
 @pytest.mark.slow
 def test_a_long_robot_run_records_the_same_bytes_inline():
-    """The default scenario's 16 s with the run summary attached, as ``bugbot-emu run``."""
-    assert _robot_bytes(16_000, True, summary=True) == _robot_bytes(16_000, False, summary=True)
+    """The default scenario's 24 s with the run summary attached, as ``bugbot-emu run``."""
+    assert _robot_bytes(24_000, True, summary=True) == _robot_bytes(24_000, False, summary=True)
 
 
 def test_findings_follow_the_event_they_are_about_wherever_the_recorder_is():

@@ -16,7 +16,9 @@ def test_default_scenario_content() -> None:
     s = default_scenario()
     assert s.name == "default"
     assert (s.arena.width_mm, s.arena.height_mm, s.arena.layout) == (555.0, 355.0, "firmware")
-    assert 10_000 <= s.duration_ms <= 20_000
+    assert 20_000 <= s.duration_ms <= 30_000
+    # it drives on after the faithful build's IMU is ready (~17.5 s), so the yaw is the gyro's
+    assert max(e.t_ns for e in s.timeline if not isinstance(e.command, TextCommand)) > 18e9
     kinds = [e.command for e in s.timeline]
     assert any(isinstance(c, VectorCommand) and c.long > 0 for c in kinds)  # forward
     assert any(isinstance(c, ControlCommand) and c.dir in (5, 6) for c in kinds)  # turns
