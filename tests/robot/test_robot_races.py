@@ -39,7 +39,8 @@ def test_every_race_of_the_faithful_build_names_a_hazard(faithful):
     unnamed = [str(f).splitlines()[0] for f in faithful if not _named(f, KNOWN_FINDINGS)]
     assert not unnamed, unnamed
     names = {n for f in faithful for n in _named(f, KNOWN_FINDINGS)}
-    assert {"H5", "H7", "H8", "H15", "H17"} <= names
+    # H12 and H13 need odom's periodic loop, which the faithful build reaches at ~17.5 s
+    assert {"H5", "H7", "H8", "H12", "H13", "H15", "H17"} <= names
 
 
 def test_every_fix_on_leaves_no_race_but_of_hazards_without_a_fix():
