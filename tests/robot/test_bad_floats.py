@@ -7,14 +7,14 @@ On the ESP32-S3 floats never trap: a NaN passes the firmware's clamps and lround
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import pytest
 
-from robot.assembly import HOST_CLIENT, SHIPPED_CONFIG, build_robot
+from robot.assembly import HOST_CLIENT, build_robot
 from services.fixes import FirmwareFixes
 from services.net.ws_codec import encode_vector
+from tests.robot.config_dirs import motion_key_root
 from world.scenario import load_scenario, parse_scenario
 
 SCENARIO = Path(__file__).parent / "scenarios" / "nan_command.toml"
@@ -87,19 +87,6 @@ def test_nan_vectors_never_crash_the_firmware(frame):
     assert x0 - x1 > 20  # a valid command afterwards still drives (backwards: off the wall)
 
 
-def _config_root(tmp_path: Path, key: str, value: str) -> Path:
-    cfg = tmp_path / "config"
-    cfg.mkdir()
-    for f in sorted(SHIPPED_CONFIG.glob("*.cfg")):
-        shutil.copyfile(f, cfg / f.name)
-    motion = cfg / "motion.cfg"
-    lines = motion.read_text().splitlines()
-    assert any(line.startswith(f"{key}=") for line in lines)
-    motion.write_text("\n".join(f"{key}={value}" if line.startswith(f"{key}=") else line
-                                for line in lines) + "\n")
-    return tmp_path
-
-
 @pytest.mark.parametrize("key, value", [
     ("heading_kp", "inf"), ("max_rot_speed", "nan"), ("heading_kp", "9" * 500),
     ("control_rate_hz", "9" * 500),
@@ -109,7 +96,7 @@ def _config_root(tmp_path: Path, key: str, value: str) -> Path:
 ])
 def test_bad_motion_config_numbers_never_crash_the_firmware(tmp_path, key, value):
     robot = build_robot(parse_scenario(QUIET, "bad-floats"), fixes=H2,
-                        fs_root=_config_root(tmp_path, key, value))
+                        fs_root=motion_key_root(tmp_path, key, value))
     try:
         seen = _watch_motors(robot)
         robot.net.inject(encode_vector(1, 0.5, 0.0, 0.0), HOST_CLIENT, at_ms=4800)
@@ -122,7 +109,7 @@ def test_bad_motion_config_numbers_never_crash_the_firmware(tmp_path, key, value
 
 def test_nan_heading_gain_turns_a_straight_drive_into_four_wheels_in_reverse(tmp_path):
     robot = build_robot(parse_scenario(QUIET, "bad-floats"), fixes=H2,
-                        fs_root=_config_root(tmp_path, "heading_kp", "nan"))
+                        fs_root=motion_key_root(tmp_path, "heading_kp", "nan"))
     try:
         seen = _watch_motors(robot)
         robot.net.inject(encode_vector(1, 0.5, 0.0, 0.0), HOST_CLIENT, at_ms=4800)

@@ -10,31 +10,20 @@ Fix h19 turns a zero-tick wait into one tick.
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import pytest
 
-from robot.assembly import SHIPPED_CONFIG, build_robot
+from robot.assembly import build_robot
 from services.fixes import FirmwareFixes
 from services.net.ws_codec import decode_outgoing
 from services.net.ws_packets import Scan3DPacket
-
-
-def _root(tmp_path: Path, rate: int) -> Path:
-    cfg = tmp_path / "config"
-    cfg.mkdir()
-    for f in sorted(SHIPPED_CONFIG.glob("*.cfg")):
-        shutil.copyfile(f, cfg / f.name)
-    motion = cfg / "motion.cfg"
-    lines = motion.read_text().splitlines()
-    motion.write_text("\n".join(f"control_rate_hz={rate}" if line.startswith("control_rate_hz=")
-                                else line for line in lines) + "\n")
-    return tmp_path
+from tests.robot.config_dirs import motion_key_root
 
 
 def _run(tmp_path: Path, rate: int, fixes: FirmwareFixes) -> tuple[int, int, int]:
-    r = build_robot(fs_root=_root(tmp_path, rate), fixes=fixes).run(6000)
+    root = motion_key_root(tmp_path, "control_rate_hz", str(rate))
+    r = build_robot(fs_root=root, fixes=fixes).run(6000)
     sent = [s.frame for s in r.net.sent_frames() if isinstance(s.frame, bytes)]
     scans = sum(1 for f in sent if isinstance(decode_outgoing(f), Scan3DPacket))
     fw = r.app.firmware
