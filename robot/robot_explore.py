@@ -244,6 +244,10 @@ KNOWN_FINDINGS: tuple[KnownFinding, ...] = (
                                               "'OdomService.imuReady_'")),
                  "BMI270 driver state, and the imuReady_ flag that gates the caller-task hooks, "
                  "used from several tasks without a lock"),
+    KnownFinding("H18", "H18", "h18", (Accept("race", "*", "'BoardPowerLib."),
+                                       Accept("lockset", "*", "'BoardPowerLib.")),
+                 "the rail flag switched by loopTask and the setters' tasks and read by motion "
+                 "without a lock"),
     KnownFinding("H13", "H13", "h13", (Accept("atomicity", message="'PoseBus.pose'"),),
                  "PoseBus get -> modify -> update in two critical sections"),
 )

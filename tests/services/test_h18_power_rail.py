@@ -191,7 +191,8 @@ def test_h18_a_command_at_idle_expiry_and_loops_switch_off(h18: bool) -> None:
 def test_h18_the_race_detectors_report_the_rail_flag(h18: bool) -> None:
     """The same no-client boot and tag chirp under the robot's detectors: the rail flag is
     written by loopTask and chime and read by motion with no lock; with h18 it never is."""
-    from robot.robot_explore import robot_detectors
+    from emu.detectors.base import accepted
+    from robot.robot_explore import KNOWN_FINDINGS, robot_detectors
     r = build_robot(replace(default_scenario(), timeline=()),
                     fixes=FirmwareFixes(h2=True, h25=True, h18=h18),
                     monitors=[robot_detectors(stop="never")])
@@ -208,3 +209,5 @@ def test_h18_the_race_detectors_report_the_rail_flag(h18: bool) -> None:
         pairs = {(f.kind, t) for f in found for t in ("loopTask", "chime", "motion")
                  if f"'{t}'" in f.message}
         assert {("race", "chime"), ("race", "motion"), ("race", "loopTask")} <= pairs
+        h18_known = next(k for k in KNOWN_FINDINGS if k.name == "H18")
+        assert all(accepted(f, h18_known.rules) for f in found)  # classified as H18
