@@ -38,3 +38,16 @@ class Finding:
 
     def __str__(self) -> str:
         return f"[{self.kind}] t={self.time_ns / 1e6:.6f} ms: {self.message}"
+
+    def to_json(self) -> dict[str, Any]:
+        """The finding as a replay file stores it (``data`` is not kept)."""
+        return {"kind": self.kind, "message": self.message, "time_ns": self.time_ns,
+                "task": self.task, "core": self.core, "tasks": list(self.tasks),
+                "sites": list(self.sites), "severity": self.severity}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> Finding:
+        """A finding read back from :meth:`to_json`'s form (missing fields: the defaults)."""
+        return cls(d["kind"], d.get("message", ""), time_ns=d.get("time_ns", 0),
+                   task=d.get("task"), core=d.get("core"), tasks=tuple(d.get("tasks", ())),
+                   sites=tuple(d.get("sites", ())), severity=d.get("severity", "error"))

@@ -278,12 +278,7 @@ class Replay:
     @property
     def expected(self) -> Finding | None:
         """The saved failure as a Finding (kind, message, sites, tasks)."""
-        if self.finding is None:
-            return None
-        d = self.finding
-        return Finding(d["kind"], d.get("message", ""), time_ns=d.get("time_ns", 0),
-                       task=d.get("task"), tasks=tuple(d.get("tasks", ())),
-                       sites=tuple(d.get("sites", ())), severity=d.get("severity", "error"))
+        return Finding.from_json(self.finding) if self.finding is not None else None
 
     def spec(self, app_main: Callable[[], Any] | None = None,
              check: Check | None = None) -> RunSpec:
@@ -330,12 +325,6 @@ class Replay:
         if not r.ok:
             raise ValueError(f"cannot upgrade a replay that does not reproduce: {r}")
         return replace(self, log=r.log, index_log=None)
-
-
-def _finding_json(f: Finding) -> dict[str, Any]:
-    return {"kind": f.kind, "message": f.message, "time_ns": f.time_ns, "task": f.task,
-            "core": f.core, "tasks": list(f.tasks), "sites": list(f.sites),
-            "severity": f.severity}
 
 
 # ---------------------------------------------------------------------- minimization
@@ -571,7 +560,7 @@ def _replay_of(spec: RunSpec, k: Kernel, f: Finding, log: Sequence[tuple[Point, 
         detectors=detectors.config() if detectors is not None else None,
         fail_on=spec.fail_on, accept=[a.to_json() for a in spec.accept],
         check=program_spec(spec.check) if spec.check is not None else None,
-        finding=_finding_json(f), event_hash=k.event_hash(), runs=runs,
+        finding=f.to_json(), event_hash=k.event_hash(), runs=runs,
         strategy=strategy if isinstance(strategy, str) else _name(strategy))
 
 

@@ -203,22 +203,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
         rep.program = args.program
     if not rep.program:
         raise CliError(f"replay {args.file} names no program: give --program")
-    monitors: list[Any] = []
-    recorder = None
-    if args.trace:
-        recorder = _trace_recorder(args.trace)
-        monitors.append(recorder)
+    recorder = _trace_recorder(args.trace) if args.trace else None
+    monitors: list[Any] = [recorder] if recorder is not None else []
     try:
         run = rep.run(monitors=monitors)
     except ProgramError as e:
         raise CliError(str(e)) from e
     print(f"program: {rep.program}  seed: {rep.seed}  until: {rep.until_ms} ms  "
           f"choices: {len(rep.log)}")
-    print(run)
-    if recorder is not None:
-        _write_trace(recorder, args.trace)
-        print(f"trace: {args.trace}")
-    return 0 if run.ok else 3
+    return _replay_done(run, recorder, args.trace, "")
 
 
 def _is_robot_replay(path: str) -> bool:
@@ -243,11 +236,8 @@ def cmd_replay_robot(args: argparse.Namespace) -> int:
         rep = RobotReplay.load(args.file)
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise CliError(f"cannot read replay {args.file}: {e}") from e
-    monitors: list[Any] = []
-    recorder = None
-    if args.trace:
-        recorder = _trace_recorder(args.trace)
-        monitors.append(recorder)
+    recorder = _trace_recorder(args.trace) if args.trace else None
+    monitors: list[Any] = [recorder] if recorder is not None else []
     try:
         run = rep.run(monitors=monitors, base_dir=os.path.dirname(os.path.abspath(args.file)))
     except (ProgramError, ValueError) as e:
@@ -255,11 +245,7 @@ def cmd_replay_robot(args: argparse.Namespace) -> int:
     print(f"robot: scenario {rep.scenario or 'default'}  profile {rep.profile or 'default'}  "
           f"fixes {','.join(rep.fixes) or 'none'}"
           f"  window {rep.after_ms:g}+{rep.window_ms:g} ms  choices: {len(rep.log)}")
-    print(run)
-    if recorder is not None:
-        _write_trace(recorder, args.trace)
-        print(f"trace: {args.trace} (the window)")
-    return 0 if run.ok else 3
+    return _replay_done(run, recorder, args.trace, " (the window)")
 
 
 #: Trace file suffixes written by an exporter of emu.trace (module, function); others are the
@@ -270,6 +256,15 @@ TRACE_EXPORTERS = {
     ".pftrace": ("emu.trace.perfetto_export", "export_perfetto"),
     ".perfetto-trace": ("emu.trace.perfetto_export", "export_perfetto"),
 }
+
+
+def _replay_done(run: Any, recorder: Any, trace: str | None, what: str) -> int:
+    """Print a replay's run, write its trace (``what`` says what it covers); the exit code."""
+    print(run)
+    if recorder is not None and trace:
+        _write_trace(recorder, trace)
+        print(f"trace: {trace}{what}")
+    return 0 if run.ok else 3
 
 
 def _trace_recorder(path: str) -> Any:

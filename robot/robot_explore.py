@@ -56,7 +56,6 @@ from emu.explore import (
     REPLAY_VERSION,
     ExploreResult,
     ReplayVerdict,
-    _finding_json,
     _import_root,
     _name,
     load_callable,
@@ -373,13 +372,7 @@ class WindowResult:
 
     @property
     def failure(self) -> Finding | None:
-        return _finding_of(self.finding) if self.finding is not None else None
-
-
-def _finding_of(d: dict[str, Any]) -> Finding:
-    return Finding(d["kind"], d.get("message", ""), time_ns=d.get("time_ns", 0),
-                   task=d.get("task"), core=d.get("core"), tasks=tuple(d.get("tasks", ())),
-                   sites=tuple(d.get("sites", ())), severity=d.get("severity", "error"))
+        return Finding.from_json(self.finding) if self.finding is not None else None
 
 
 @dataclass(frozen=True)
@@ -481,7 +474,7 @@ class Booted:
         counts = dict(dets.counts) if dets is not None else {}
         for n, c in kernel_accepted.items():
             counts[n] = counts.get(n, 0) + c
-        warnings = [_finding_json(w) for w in k.findings if w.severity == "warning"]
+        warnings = [w.to_json() for w in k.findings if w.severity == "warning"]
         if private_fs and robot._temp is not None:
             shutil.rmtree(robot._temp, ignore_errors=True)  # the child's copy of the LittleFS
         points = nominal = focus = None
@@ -492,7 +485,7 @@ class Booted:
             points = tuple(i for i in points if i in at)
             focus = tuple(at[i] for i in points)
         log = [] if job[0] == "profile" else list(played.log)
-        return WindowResult(_finding_json(f) if f is not None else None, k.event_hash(),
+        return WindowResult(f.to_json() if f is not None else None, k.event_hash(),
                             log, self.base, k.n_choices - self.base, warnings, counts,
                             divergence, k.now_ns / 1e6, points, nominal, focus)
 
@@ -587,7 +580,7 @@ def _child_result(value: Any, job: tuple[Any, ...]) -> WindowResult:
     reason = str(value) if isinstance(value, ChildFailed) else repr(value)
     f = Finding("child_crash", f"the schedule {job[0]} {job[1]!r} did not complete in its "
                 f"forked child: {reason}", severity="failure")
-    return WindowResult(_finding_json(f), "", [], 0, 0)
+    return WindowResult(f.to_json(), "", [], 0, 0)
 
 
 class LocalRunner:
@@ -776,7 +769,7 @@ def explore_robot(target: RobotTarget, *, runs: int = 100,
         for n, c in res.accepted.items():
             counts[n] = counts.get(n, 0) + c
         for w in res.warnings:
-            f = _finding_of(w)
+            f = Finding.from_json(w)
             warnings.setdefault((f.kind, f.sites), f)
 
     try:
@@ -1002,7 +995,7 @@ class RobotReplay:
                    fail_on=spec.fail_on, accept=[a.to_json() for a in spec.accept],
                    accept_names={json.dumps(a.to_json(), sort_keys=True): n
                                  for a, n in spec.names},
-                   finding=_finding_json(f) if f is not None else None,
+                   finding=f.to_json() if f is not None else None,
                    event_hash=res.event_hash, runs=runs,
                    strategy=strategy if isinstance(strategy, str) else _name(strategy))
 
@@ -1071,7 +1064,7 @@ class RobotReplay:
 
     @property
     def expected(self) -> Finding | None:
-        return _finding_of(self.finding) if self.finding is not None else None
+        return Finding.from_json(self.finding) if self.finding is not None else None
 
     def target(self, base_dir: str | None = None) -> RobotTarget:
         """The :class:`RobotTarget` this replay runs (loading its rig and check)."""

@@ -57,17 +57,10 @@ def test_a_take_with_portmax_delay_still_waits_for_ever():
 
 
 def test_boot_delay_minus_one_sleeps_in_setup_without_a_finding(tmp_path):
-    import shutil
-
-    from robot.assembly import SHIPPED_CONFIG, build_robot
+    from robot.assembly import build_robot
+    from tests.config_dirs import key_root
     from world.scenario import parse_scenario
-    cfg = tmp_path / "config"
-    cfg.mkdir()
-    for f in sorted(SHIPPED_CONFIG.glob("*.cfg")):
-        shutil.copyfile(f, cfg / f.name)
-    system = cfg / "system.cfg"
-    system.write_text("\n".join("boot_delay_ms=-1" if line.startswith("boot_delay_ms=") else line
-                                for line in system.read_text().splitlines()) + "\n")
+    key_root(tmp_path, "system.cfg", "boot_delay_ms", "-1")
     robot = build_robot(parse_scenario('name = "d"\nduration_ms = 2000\n'), fs_root=tmp_path)
     try:
         robot.run(until_ms=2000)

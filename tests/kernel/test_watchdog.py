@@ -164,11 +164,17 @@ def test_a_subscribed_task_that_never_resets_is_named() -> None:
     assert f"E ({t // MS}) task_wdt:  - IDLE0 (CPU 0)" not in k.log
 
 
-def test_an_async_tcp_handler_running_over_5_s_trips_it() -> None:
+def _watched_net() -> tuple[Kernel, Watchdogs, NetEndpoint]:
+    """A kernel with the watchdogs installed and a network endpoint as its board's."""
     k = Kernel(seed=0, stop_on="never")
-    install_watchdogs(k)
+    w = install_watchdogs(k)
     net = NetEndpoint(k)
     k.hw["net"] = net
+    return k, w, net
+
+
+def test_an_async_tcp_handler_running_over_5_s_trips_it() -> None:
+    k, _, net = _watched_net()
 
     def handler(kind, client, data) -> None:
         if kind == "data":
@@ -184,10 +190,7 @@ def test_an_async_tcp_handler_running_over_5_s_trips_it() -> None:
     assert any(line.endswith("task_wdt:  - async_tcp (CPU 1)") for line in k.log), k.log
     assert any(line.endswith("task_wdt: CPU 1: async_tcp") for line in k.log)
     # a quick handler is unsubscribed again before the watchdog could look
-    k2 = Kernel(seed=0, stop_on="never")
-    w2 = install_watchdogs(k2)
-    net2 = NetEndpoint(k2)
-    k2.hw["net"] = net2
+    k2, w2, net2 = _watched_net()
 
     def app2() -> None:
         net2.start_server(lambda *a: current_kernel().cpu_ns(MS))
@@ -208,10 +211,7 @@ def test_bad_settings_are_refused() -> None:
 
 @pytest.mark.parametrize("handler_ms,trips", [(4900, False), (5050, True)])
 def test_the_5_s_limit_of_a_subscribed_handler_is_exact(handler_ms: int, trips: bool) -> None:
-    k = Kernel(seed=0, stop_on="never")
-    w = install_watchdogs(k)
-    net = NetEndpoint(k)
-    k.hw["net"] = net
+    k, w, net = _watched_net()
     began: list[int] = []
 
     def handler(kind, client, data) -> None:

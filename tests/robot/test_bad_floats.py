@@ -14,7 +14,7 @@ import pytest
 from robot.assembly import HOST_CLIENT, build_robot
 from services.fixes import FirmwareFixes
 from services.net.ws_codec import encode_vector
-from tests.robot.config_dirs import motion_key_root
+from tests.config_dirs import key_root
 from world.scenario import load_scenario, parse_scenario
 
 SCENARIO = Path(__file__).parent / "scenarios" / "nan_command.toml"
@@ -96,7 +96,7 @@ def test_nan_vectors_never_crash_the_firmware(frame):
 ])
 def test_bad_motion_config_numbers_never_crash_the_firmware(tmp_path, key, value):
     robot = build_robot(parse_scenario(QUIET, "bad-floats"), fixes=H2,
-                        fs_root=motion_key_root(tmp_path, key, value))
+                        fs_root=key_root(tmp_path, "motion.cfg", key, value))
     try:
         seen = _watch_motors(robot)
         robot.net.inject(encode_vector(1, 0.5, 0.0, 0.0), HOST_CLIENT, at_ms=4800)
@@ -109,7 +109,7 @@ def test_bad_motion_config_numbers_never_crash_the_firmware(tmp_path, key, value
 
 def test_nan_heading_gain_turns_a_straight_drive_into_four_wheels_in_reverse(tmp_path):
     robot = build_robot(parse_scenario(QUIET, "bad-floats"), fixes=H2,
-                        fs_root=motion_key_root(tmp_path, "heading_kp", "nan"))
+                        fs_root=key_root(tmp_path, "motion.cfg", "heading_kp", "nan"))
     try:
         seen = _watch_motors(robot)
         robot.net.inject(encode_vector(1, 0.5, 0.0, 0.0), HOST_CLIENT, at_ms=4800)

@@ -18,11 +18,11 @@ from robot.assembly import build_robot
 from services.fixes import FirmwareFixes
 from services.net.ws_codec import decode_outgoing
 from services.net.ws_packets import Scan3DPacket
-from tests.robot.config_dirs import motion_key_root
+from tests.config_dirs import key_root
 
 
 def _run(tmp_path: Path, rate: int, fixes: FirmwareFixes) -> tuple[int, int, int]:
-    root = motion_key_root(tmp_path, "control_rate_hz", str(rate))
+    root = key_root(tmp_path, "motion.cfg", "control_rate_hz", str(rate))
     r = build_robot(fs_root=root, fixes=fixes).run(6000)
     sent = [s.frame for s in r.net.sent_frames() if isinstance(s.frame, bytes)]
     scans = sum(1 for f in sent if isinstance(decode_outgoing(f), Scan3DPacket))

@@ -13,17 +13,13 @@ import pytest
 from robot.host_client import RobotClient
 from robot.testing import served, status, wait_until
 from services.net.ws_codec import PosePacket
-from tests.robot.test_serve_ws import _handshake, _masked
+from tests.robot.test_serve_ws import _handshake, _masked, ws_url
 
 
 @pytest.fixture(scope="module")
 def srv():
     with served() as s:
         yield s
-
-
-def ws_url(srv) -> str:
-    return f"ws://127.0.0.1:{srv.ports['http']}/ws"
 
 
 def ws_lines(srv, since: int = 0) -> list[str]:

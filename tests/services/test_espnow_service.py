@@ -5,17 +5,17 @@ the deadman and lease, BLINK's loop block (H16), and a scenario's dongle frames 
 from __future__ import annotations
 
 import dataclasses
-import shutil
 import struct
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from robot.assembly import SHIPPED_CONFIG, Robot, build_robot
+from robot.assembly import Robot, build_robot
 from robot.espnow_dongle import Dongle, decode_replies
 from services.fixes import FirmwareFixes
 from services.net.espnow_protocol import HEADER, MAGIC, MsgType, battery_percent
+from tests.config_dirs import shipped_root
 from world.scenario import EspNowMessage, default_scenario, parse_scenario
 
 DEV = "0011223344556677"
@@ -26,13 +26,8 @@ B = "02b0660000b2"
 
 def provisioned_fs(root: Path, extra: str = "") -> Path:
     """A LittleFS image with the shipped files and ESP-NOW provisioned and enabled."""
-    cfg = root / "config"
-    cfg.mkdir(parents=True)
-    for f in sorted(SHIPPED_CONFIG.glob("*.cfg")):
-        shutil.copyfile(f, cfg / f.name)
-    with open(cfg / "system.cfg", "a", encoding="utf-8") as fh:
-        fh.write(f"espnow_enabled=1\ndevice_id={DEV}\npairing_key={KEY}\n{extra}")
-    return root
+    return shipped_root(root, {"system.cfg": f"espnow_enabled=1\ndevice_id={DEV}\n"
+                                             f"pairing_key={KEY}\n{extra}"})
 
 
 def lines(robot: Robot) -> list[tuple[float, str]]:

@@ -24,8 +24,10 @@ from tests.services.test_services_motion import Rig, run_rig
 # ---------------------------------------------------------------------- MotionService
 
 
-def _who_stores(fixes: FirmwareFixes) -> list[str]:
-    """Tasks that stored the shared command during a run where the host stops, then waits."""
+def _who_stores(fixes: FirmwareFixes, last: tuple[float, float, float] = (0.0, 0.0, 0.0)
+                ) -> list[str]:
+    """Tasks that stored the shared command during a run where the host sends ``last`` (by
+    default a stop), then is silent."""
     stores: list[str] = []
 
     def script(r: Rig) -> None:
@@ -45,7 +47,7 @@ def _who_stores(fixes: FirmwareFixes) -> list[str]:
         m._store_cmd = spy  # type: ignore[method-assign]
         m._deadman_clear = spy_clear  # type: ignore[method-assign]
         vTaskDelay(100)
-        m.set_command_vec(0.0, 0.0, 0.0)  # then silence: teleop_timeout_ms (500) passes
+        m.set_command_vec(*last)  # then silence: teleop_timeout_ms (500) passes
     run_rig(fixes, 1500, script)
     return stores
 
@@ -57,27 +59,7 @@ def test_teleop_timeout_zeroes_local_copies_only() -> None:
 
 
 def test_h4_deadman_still_stores_zero_into_the_command() -> None:
-    stores: list[str] = []
-
-    def script(r: Rig) -> None:
-        m = r.motion
-        orig = m._store_cmd
-        orig_clear = m._deadman_clear
-
-        def spy(L: float, T: float, R: float, rx_ms: int | None = None) -> None:
-            stores.append(current_kernel().current_task.name)
-            orig(L, T, R, rx_ms)
-
-        def spy_clear(now: int, teleop: int) -> bool:
-            cleared = orig_clear(now, teleop)
-            if cleared:  # checked and zeroed in one cmdMux_ section
-                stores.append(current_kernel().current_task.name)
-            return cleared
-        m._store_cmd = spy  # type: ignore[method-assign]
-        m._deadman_clear = spy_clear  # type: ignore[method-assign]
-        vTaskDelay(100)
-        m.set_command_vec(0.5, 0.0, 0.0)
-    run_rig(FirmwareFixes(h4=True), 1500, script)
+    stores = _who_stores(FirmwareFixes(h4=True), (0.5, 0.0, 0.0))
     assert stores == ["script", "motion"]  # the fix's deadman zeroes the stored command
 
 

@@ -4,26 +4,20 @@ slot (the default) prints the driver's "[SD] Mount failed"; the shipped build ne
 from __future__ import annotations
 
 import dataclasses
-import shutil
 from pathlib import Path
 
 import pytest
 
 from devices.sd_card import CARD_NONE, SdCard
-from robot.assembly import SHIPPED_CONFIG, build_robot
+from robot.assembly import build_robot
+from tests.config_dirs import shipped_root
 from world.scenario import SdCardSpec, default_scenario, parse_scenario
 
 SD_LINES = ("[SD] Mount failed", "[SD] No card attached", "[SD] Mounted OK")
 
 
 def fs_with(root: Path, log_to_sd: bool) -> Path:
-    cfg = root / "config"
-    cfg.mkdir(parents=True)
-    for f in sorted(SHIPPED_CONFIG.glob("*.cfg")):
-        shutil.copyfile(f, cfg / f.name)
-    with open(cfg / "system.cfg", "a", encoding="utf-8") as fh:
-        fh.write(f"log_to_sd={int(log_to_sd)}\n")
-    return root
+    return shipped_root(root, {"system.cfg": f"log_to_sd={int(log_to_sd)}\n"})
 
 
 def boot_lines(tmp: Path, profile: str, log_to_sd: bool, card: SdCardSpec,
