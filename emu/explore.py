@@ -29,7 +29,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Self
 
 from emu.choice import Point, Strategy, point_of
 from emu.detectors import Accept, DetectorSet, accepted, default_detectors, from_config, rank
@@ -204,8 +204,29 @@ def write_replay_json(path: str | os.PathLike[str], data: dict[str, Any]) -> str
     return p
 
 
+class ReplayFile:
+    """What every replay file class shares: saving and loading its JSON, and its saved
+    failure as a Finding (the class has ``to_json``, ``from_json`` and ``finding``)."""
+
+    finding: dict[str, Any] | None
+
+    def save(self, path: str | os.PathLike[str]) -> str:
+        """Write the replay as JSON; returns the path."""
+        return write_replay_json(path, self.to_json())  # type: ignore[attr-defined]
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Self:
+        """Read and validate a replay file (OSError, or ReplayFileError naming the field)."""
+        return cls.from_json(read_replay_json(path))  # type: ignore[attr-defined,no-any-return]
+
+    @property
+    def expected(self) -> Finding | None:
+        """The saved failure as a Finding (kind, message, sites, tasks)."""
+        return Finding.from_json(self.finding) if self.finding is not None else None
+
+
 @dataclass
-class Replay:
+class Replay(ReplayFile):
     """A saved schedule: program, settings and the non-nominal answers, with what it showed.
 
     ``log`` holds the answers by stable point ``(Point, answer)``; a version-1 file's
@@ -264,21 +285,7 @@ class Replay:
                    finding=d.get("finding"), event_hash=d.get("event_hash"),
                    runs=d.get("runs"), strategy=d.get("strategy"))
 
-    def save(self, path: str | os.PathLike[str]) -> str:
-        """Write the replay as JSON; returns the path."""
-        return write_replay_json(path, self.to_json())
-
-    @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> Replay:
-        """Read and validate a replay file (OSError, or ReplayFileError naming the field)."""
-        return cls.from_json(read_replay_json(path))
-
     # ---------------------------------------------------------------- running
-
-    @property
-    def expected(self) -> Finding | None:
-        """The saved failure as a Finding (kind, message, sites, tasks)."""
-        return Finding.from_json(self.finding) if self.finding is not None else None
 
     def spec(self, app_main: Callable[[], Any] | None = None,
              check: Check | None = None) -> RunSpec:

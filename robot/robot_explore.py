@@ -55,6 +55,7 @@ from emu.explore import (
     REPLAY_FORMAT,
     REPLAY_VERSION,
     ExploreResult,
+    ReplayFile,
     ReplayVerdict,
     _import_root,
     _name,
@@ -63,7 +64,6 @@ from emu.explore import (
     minimize,
     program_spec,
     same_failure,
-    write_replay_json,
 )
 from emu.replay_file import ReplayFileError, check_log, read_replay_json
 from emu.snapshot import DEFAULT_TIMEOUT_S, ChildFailed, ForkPool, fork_available, run_forked
@@ -951,7 +951,7 @@ def window_nominal_points(target: RobotTarget, *, max_delay_us: int = DEFAULT_MA
 
 
 @dataclass
-class RobotReplay:
+class RobotReplay(ReplayFile):
     """A saved robot schedule: the target, settings, the window's answers by point (a version-1
     file's ``index_log``: absolute global indices), what it showed."""
 
@@ -1052,19 +1052,7 @@ class RobotReplay:
                    event_hash=d.get("event_hash"), runs=d.get("runs"),
                    strategy=d.get("strategy"))
 
-    def save(self, path: str | os.PathLike[str]) -> str:
-        """Write the replay as JSON; returns the path."""
-        return write_replay_json(path, self.to_json())
-
-    @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> RobotReplay:
-        return cls.from_json(read_replay_json(path))
-
     # ---------------------------------------------------------------- running
-
-    @property
-    def expected(self) -> Finding | None:
-        return Finding.from_json(self.finding) if self.finding is not None else None
 
     def target(self, base_dir: str | None = None) -> RobotTarget:
         """The :class:`RobotTarget` this replay runs (loading its rig and check)."""
