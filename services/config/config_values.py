@@ -44,15 +44,20 @@ def _convert_bool(text: str) -> Conversion:
     return Conversion(value)
 
 
+def _scan_notes(text: str, converted: bool, end: int) -> list[str]:
+    """What a strtol/strtod scan of ``text`` lost: all of it, or the text after ``end``."""
+    if text == "":
+        return ["empty value"]
+    if not converted:
+        return ["not a number"]
+    if end < len(text):
+        return [f"trailing text {text[end:]!r} ignored"]
+    return []
+
+
 def _int_notes(text: str) -> tuple[int, list[str]]:
     scan = scan_long(text)
-    notes: list[str] = []
-    if text == "":
-        notes.append("empty value")
-    elif not scan.converted:
-        notes.append("not a number")
-    elif scan.end < len(text):
-        notes.append(f"trailing text {text[scan.end:]!r} ignored")
+    notes = _scan_notes(text, scan.converted, scan.end)
     if scan.overflow:
         notes.append("outside the int32 range, clamped")
     return int(scan.value), notes
@@ -74,13 +79,7 @@ def _convert_u8(text: str) -> Conversion:
 
 def _convert_f32(text: str) -> Conversion:
     scan = scan_double(text)
-    notes: list[str] = []
-    if text == "":
-        notes.append("empty value")
-    elif not scan.converted:
-        notes.append("not a number")
-    elif scan.end < len(text):
-        notes.append(f"trailing text {text[scan.end:]!r} ignored")
+    notes = _scan_notes(text, scan.converted, scan.end)
     value = f32(float(scan.value))
     if math.isinf(value) and not math.isinf(float(scan.value)):
         notes.append("too large for a float")
