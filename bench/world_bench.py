@@ -12,10 +12,10 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from services.drivers.aruco_lite import make_detector
 from world import World, default_scenario, load_scenario
 from world.drive import mix
 from world.scenario import Scenario
-from world.tag_detect import make_detector
 
 IMU_NS = 5_000_000  # 200 Hz
 TOF_NS = 66_666_667  # 15 Hz

@@ -32,8 +32,9 @@ class Marker:
     corners: tuple[tuple[float, float], ...]
 
 
-class _Detector(Detector):
-    """pupil-apriltags' Detector with the detector freed before its family."""
+class SafeDetector(Detector):
+    """pupil-apriltags' Detector with the detector freed before its family (also what the
+    world's tests and benchmarks detect with)."""
 
     def __del__(self) -> None:
         ptr, self.tag_detector_ptr = self.tag_detector_ptr, None
@@ -47,12 +48,16 @@ class _Detector(Detector):
             destroy(tf)
 
 
+def make_detector(quad_decimate: float = 1.0) -> SafeDetector:
+    """A tag16h5 detector with no blur and, by default, no decimation (ArucoLite's)."""
+    return SafeDetector(families=FAMILY, quad_decimate=quad_decimate, quad_sigma=0.0)
+
+
 class ArucoLite:
     """Detector instance (the firmware allocates ~25 KB of PSRAM for it on activation)."""
 
     def __init__(self) -> None:
-        self._det: _Detector | None = _Detector(families=FAMILY, quad_decimate=1.0,
-                                                quad_sigma=0.0)
+        self._det: SafeDetector | None = make_detector()
         self._last: tuple[bytes, list[Marker]] | None = None
         self.runs = 0
 

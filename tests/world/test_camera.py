@@ -10,10 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
+from services.drivers.aruco_lite import SafeDetector, make_detector
 from tests.world.helpers import firmware_tag_geometry, make_world
 from world import World, default_scenario, parse_scenario
 from world.camera import WALL_LIGHT, intrinsics
-from world.tag_detect import SafeDetector, make_detector
 
 BLACK_MM = 37.5  # the black square of the arena's 50 mm printed tags: what the firmware assumes
 

@@ -7,8 +7,8 @@ import itertools
 import numpy as np
 import pytest
 
+from services.drivers.aruco_lite import SafeDetector, make_detector
 from world import tag16h5
-from world.tag_detect import SafeDetector, make_detector
 
 
 @pytest.fixture(scope="module")
