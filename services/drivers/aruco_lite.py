@@ -48,9 +48,9 @@ class SafeDetector(Detector):
             destroy(tf)
 
 
-def make_detector(quad_decimate: float = 1.0) -> SafeDetector:
-    """A tag16h5 detector with no blur and, by default, no decimation (ArucoLite's)."""
-    return SafeDetector(families=FAMILY, quad_decimate=quad_decimate, quad_sigma=0.0)
+def make_detector() -> SafeDetector:
+    """A tag16h5 detector with ArucoLite's settings: no decimation, no blur."""
+    return SafeDetector(families=FAMILY, quad_decimate=1.0, quad_sigma=0.0)
 
 
 class ArucoLite:
